@@ -1,0 +1,55 @@
+"""Pure ask/tell search engines: no sockets, no clocks, no plume.
+
+``make_engine`` builds the engine a ``SearchConfig`` names; ``engine_from_dict`` restores one
+from ``engine.to_dict()`` so a run can be inspected, stored and resumed exactly.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from planner.engine.config import SearchConfig
+from planner.engine.cuckoo import ClassicalCSA, Targets
+from planner.engine.geometry import Rect
+from planner.engine.improved import ImprovedCSA
+from planner.engine.territory import AreaExhausted, Territory
+
+Engine = ClassicalCSA
+ENGINES: dict[str, type[ClassicalCSA]] = {"classical": ClassicalCSA, "improved": ImprovedCSA}
+
+
+def make_engine(
+    config: SearchConfig,
+    area: Rect,
+    start: Rect,
+    robot_ids: Sequence[int],
+    rng: np.random.Generator,
+) -> ClassicalCSA:
+    return ENGINES[config.name](config, area, start, robot_ids, rng)
+
+
+def engine_from_dict(data: dict[str, Any]) -> ClassicalCSA:
+    config = SearchConfig(**data["config"])
+    rng = np.random.Generator(getattr(np.random, data["rng"]["bit_generator"])())
+    engine = make_engine(
+        config, Rect(**data["area"]), Rect(**data["start"]), data["robot_ids"], rng
+    )
+    engine._load(data)
+    return engine
+
+
+__all__ = [
+    "AreaExhausted",
+    "ClassicalCSA",
+    "Engine",
+    "ImprovedCSA",
+    "Rect",
+    "SearchConfig",
+    "Targets",
+    "Territory",
+    "engine_from_dict",
+    "make_engine",
+]

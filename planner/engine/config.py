@@ -1,0 +1,46 @@
+"""Parameters of the search engines, one frozen dataclass shared by the classical and improved CSA."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Annotated, ClassVar, Literal
+
+from annotated_types import Ge, Gt, Le, Lt
+
+
+@dataclass(frozen=True)
+class SearchConfig:
+    """What the engines need; every choice the paper leaves open is a field here.
+
+    docs/algorithm.md explains each one with the paper's equation numbers.
+    """
+
+    __pydantic_config__: ClassVar = {"extra": "forbid"}
+
+    name: Literal["classical", "improved"] = "improved"
+    beta: Annotated[float, Gt(0), Lt(2)] = 1.5
+    """Lévy exponent of Mantegna's algorithm (lambda = 1 + beta in equation (6))."""
+    explore_step: Annotated[float, Gt(0)] = 3.0
+    """Step size a of the random walk (5) while no gas is known, metres."""
+    exploit_step: Annotated[float, Gt(0)] = 1.0
+    """Step size a of the flight (7) around the current best once gas is known, metres."""
+    max_step: Annotated[float, Gt(0)] | None = None
+    """Cap on one Lévy step's length, metres; None keeps the paper's uncapped heavy tail."""
+    discovery_rate: Annotated[float, Ge(0), Le(1)] = 0.25
+    """P_a: chance per generation that a robot's nest is abandoned and rebuilt where it is."""
+    gas_threshold: Annotated[float, Ge(0)] = 0.0
+    """Readings at or above this count as gas: switches (5) to (7) and gates declarations."""
+    n_hat: Annotated[int, Ge(1)] = 5
+    """N-hat: robots needed inside one b x b square to declare a territory."""
+    territory_side: Annotated[float, Gt(0)] = 6.0
+    """b: side of a territory square (9), metres."""
+    declaration_period: Annotated[int, Ge(1)] = 1
+    """K: territories are declared every K generations."""
+    declare_requires_gas: bool = True
+    """Declare only where the group's best reading is at or above ``gas_threshold``."""
+    territory_margin: Annotated[float, Ge(0)] = 3.0
+    """Nests within this distance of a territory are not candidates for the best (8), metres."""
+    expulsion_step: Annotated[float, Gt(0)] = 10.0
+    """Step size of the large Lévy flight that chases robots out of territories, metres."""
+    expulsion_retries: Annotated[int, Ge(1)] = 16
+    """Flights tried per expelled robot before the deterministic fallback point is taken."""

@@ -1,0 +1,95 @@
+"""The search area and axis-aligned squares: the only geometry the engines need."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Rect:
+    """An axis-aligned rectangle [x_min, x_max] x [y_min, y_max] in the local frame, metres."""
+
+    __pydantic_config__: ClassVar = {"extra": "forbid"}
+
+    x_min: float
+    x_max: float
+    y_min: float
+    y_max: float
+
+    def __post_init__(self) -> None:
+        if not (self.x_min < self.x_max and self.y_min < self.y_max):
+            raise ValueError(
+                f"empty rectangle: needs x_min < x_max and y_min < y_max, got "
+                f"x [{self.x_min}, {self.x_max}], y [{self.y_min}, {self.y_max}]"
+            )
+
+    @property
+    def width(self) -> float:
+        return self.x_max - self.x_min
+
+    @property
+    def height(self) -> float:
+        return self.y_max - self.y_min
+
+    @property
+    def area(self) -> float:
+        return self.width * self.height
+
+    @property
+    def lower(self) -> FloatArray:
+        return np.array([self.x_min, self.y_min])
+
+    @property
+    def upper(self) -> FloatArray:
+        return np.array([self.x_max, self.y_max])
+
+    def contains(self, points: FloatArray) -> NDArray[np.bool_]:
+        p = np.asarray(points, dtype=float)
+        return (
+            (p[..., 0] >= self.x_min)
+            & (p[..., 0] <= self.x_max)
+            & (p[..., 1] >= self.y_min)
+            & (p[..., 1] <= self.y_max)
+        )
+
+    def contains_rect(self, other: Rect) -> bool:
+        return (
+            self.x_min <= other.x_min
+            and other.x_max <= self.x_max
+            and self.y_min <= other.y_min
+            and other.y_max <= self.y_max
+        )
+
+    def clip(self, points: FloatArray) -> FloatArray:
+        return np.clip(points, self.lower, self.upper)
+
+    def uniform(self, rng: np.random.Generator, count: int) -> FloatArray:
+        return rng.uniform(self.lower, self.upper, size=(count, 2))
+
+    def grid(self, spacing: float) -> FloatArray:
+        """Points of a regular grid covering the rectangle, edges included."""
+        nx = max(2, int(np.ceil(self.width / spacing)) + 1)
+        ny = max(2, int(np.ceil(self.height / spacing)) + 1)
+        gx, gy = np.meshgrid(
+            np.linspace(self.x_min, self.x_max, nx), np.linspace(self.y_min, self.y_max, ny)
+        )
+        return np.column_stack([gx.ravel(), gy.ravel()])
+
+
+def chebyshev_distance(points: FloatArray, centres: FloatArray) -> FloatArray:
+    """max(|dx|, |dy|) from every point (P, 2) to every centre (S, 2): (P, S)."""
+    offset = np.abs(points[:, None, :] - centres[None, :, :])
+    return offset.max(axis=-1)
+
+
+def in_squares(points: FloatArray, centres: FloatArray, half_side: float) -> NDArray[np.bool_]:
+    """Whether each point lies in any closed square of the given half side around a centre."""
+    if len(centres) == 0:
+        return np.zeros(len(points), dtype=bool)
+    return (chebyshev_distance(points, centres) <= half_side).any(axis=1)

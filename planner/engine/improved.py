@@ -1,0 +1,133 @@
+"""The improved CSA of Wu & Wang: the classical search plus territories (8)-(10) and expulsion."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from planner.engine.config import SearchConfig
+from planner.engine.cuckoo import ClassicalCSA
+from planner.engine.geometry import FloatArray, Rect, in_squares
+from planner.engine.territory import (
+    Territory,
+    expel,
+    find_groups,
+    free_fallback_points,
+    merge_territory,
+)
+
+
+class ImprovedCSA(ClassicalCSA):
+    """Declares a territory wherever N-hat robots gather in a b x b square, and searches on outside.
+
+    The current best is taken only from the free area T0 (8), less a margin around each
+    territory; every K generations groups declare territories (9) that merge when they
+    overlap (10); targets that fall inside a territory are chased out by a large Lévy flight.
+    """
+
+    def __init__(
+        self,
+        config: SearchConfig,
+        area: Rect,
+        start: Rect,
+        robot_ids: Sequence[int],
+        rng: np.random.Generator,
+    ) -> None:
+        super().__init__(config, area, start, robot_ids, rng)
+        self.territories: list[Territory] = []
+        self.expelled = 0
+        self._rebuild_geometry()
+
+    @property
+    def declared_sources(self) -> FloatArray:
+        return np.array([t.source for t in self.territories], dtype=float).reshape(-1, 2)
+
+    @property
+    def square_centres(self) -> FloatArray:
+        return self._centres
+
+    def in_territory(self, points: FloatArray) -> NDArray[np.bool_]:
+        return in_squares(np.asarray(points, dtype=float).reshape(-1, 2), self._centres, self._half)
+
+    def territory_fraction(self, resolution: float = 0.25) -> float:
+        """Share of the search area covered by territories, on a grid of the given spacing."""
+        if not self.territories:
+            return 0.0
+        grid = self.area.grid(resolution)
+        return float(self.in_territory(grid).mean())
+
+    # -- hooks into the classical search -----------------------------------------------------
+
+    def _eligible_nests(self) -> NDArray[np.bool_]:
+        eligible = np.isfinite(self.nest_fitness)
+        if len(self._centres):
+            reach = self._half + self.config.territory_margin
+            eligible &= ~in_squares(np.nan_to_num(self.nest_positions), self._centres, reach)
+        return eligible
+
+    def _constrain(self, targets: FloatArray) -> FloatArray:
+        cfg = self.config
+        moved, expelled = expel(
+            targets,
+            self._centres,
+            cfg.territory_side,
+            self.area,
+            self.rng,
+            cfg.expulsion_step,
+            cfg.expulsion_retries,
+            cfg.beta,
+            self._fallback,
+        )
+        self.expelled += int(expelled.sum())
+        return moved
+
+    def _after_tell(self) -> None:
+        if self.generation > 0 and self.generation % self.config.declaration_period == 0:
+            self._declare()
+
+    def _declare(self) -> None:
+        """Algorithm 1's declaration step over the robots' current positions."""
+        cfg = self.config
+        idx = np.flatnonzero(self.active & np.isfinite(self.readings))
+        if len(self._centres):
+            reach = self._half + cfg.territory_margin
+            idx = idx[~in_squares(self.positions[idx], self._centres, reach)]
+        groups = find_groups(self.positions[idx], self.readings[idx], cfg.n_hat, cfg.territory_side)
+        changed = False
+        for members in groups:
+            local = idx[members]
+            best = local[np.argmax(self.readings[local])]
+            reading = float(self.readings[best])
+            if cfg.declare_requires_gas and reading < cfg.gas_threshold:
+                continue
+            square = (float(self.positions[best, 0]), float(self.positions[best, 1]))
+            new = Territory(squares=(square,), readings=(reading,), generation=self.generation)
+            self.territories = merge_territory(self.territories, new, cfg.territory_side)
+            changed = True
+        if changed:
+            self._rebuild_geometry()
+            self._version += 1
+
+    def _rebuild_geometry(self) -> None:
+        self._half = self.config.territory_side / 2
+        squares = [s for t in self.territories for s in t.squares]
+        self._centres = np.array(squares, dtype=float).reshape(-1, 2)
+        self._fallback = free_fallback_points(self.area, self._centres, self.config.territory_side)
+
+    # -- serialisation -----------------------------------------------------------------------
+
+    def to_dict(self) -> dict[str, Any]:
+        data = super().to_dict()
+        data["territories"] = [t.to_dict() for t in self.territories]
+        data["expelled"] = self.expelled
+        return data
+
+    def _load(self, data: dict[str, Any]) -> None:
+        super()._load(data)
+        self.territories = [Territory.from_dict(t) for t in data["territories"]]
+        self._version += 1
+        self.expelled = int(data["expelled"])
+        self._rebuild_geometry()

@@ -1,0 +1,159 @@
+"""Territories of the improved CSA: declaration (9), merging (10), membership and expulsion.
+
+Pure functions over numpy arrays; the engine in ``improved.py`` holds the state.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from planner.engine.geometry import FloatArray, Rect, chebyshev_distance, in_squares
+from planner.engine.levy import levy_steps
+
+
+@dataclass(frozen=True)
+class Territory:
+    """One declared source: a union of b x b squares (10) and the best point inside them.
+
+    ``squares`` are the centres of the merged squares, each a group's local best G_i,best (9);
+    ``source`` is the one of them with the highest reading, the declared source position.
+    """
+
+    squares: tuple[tuple[float, float], ...]
+    readings: tuple[float, ...]
+    generation: int
+
+    @property
+    def best_square(self) -> int:
+        return int(np.argmax(self.readings))
+
+    @property
+    def source(self) -> tuple[float, float]:
+        return self.squares[self.best_square]
+
+    @property
+    def source_reading(self) -> float:
+        return self.readings[self.best_square]
+
+    def to_dict(self) -> dict:
+        return {
+            "squares": [list(s) for s in self.squares],
+            "readings": list(self.readings),
+            "generation": self.generation,
+            "source": list(self.source),
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict) -> Territory:
+        return cls(
+            squares=tuple((float(x), float(y)) for x, y in data["squares"]),
+            readings=tuple(float(r) for r in data["readings"]),
+            generation=int(data["generation"]),
+        )
+
+
+def find_groups(
+    positions: FloatArray, readings: FloatArray, n_hat: int, side: float
+) -> list[NDArray[np.intp]]:
+    """Groups of at least ``n_hat`` robots inside a ``side`` x ``side`` square around one of them.
+
+    Robots are taken as square centres in order of decreasing reading, so the strongest
+    groups form first; a robot joins at most one group. Returns member indices per group.
+    """
+    if len(positions) < n_hat:
+        return []
+    near = chebyshev_distance(positions, positions) <= side / 2
+    free = np.ones(len(positions), dtype=bool)
+    groups: list[NDArray[np.intp]] = []
+    for centre in np.argsort(-readings, kind="stable"):
+        if not free[centre]:
+            continue
+        members = np.flatnonzero(near[centre] & free)
+        if len(members) >= n_hat:
+            groups.append(members)
+            free[members] = False
+    return groups
+
+
+def squares_overlap(a: FloatArray, b: FloatArray, side: float) -> bool:
+    """Whether any square of side ``side`` centred in ``a`` overlaps one centred in ``b``."""
+    return bool((chebyshev_distance(np.asarray(a), np.asarray(b)) < side).any())
+
+
+def merge_territory(territories: list[Territory], new: Territory, side: float) -> list[Territory]:
+    """Add ``new``, merging it with every territory it overlaps into one, equation (10)."""
+    new_squares = np.asarray(new.squares)
+    overlapping = [
+        t for t in territories if squares_overlap(np.asarray(t.squares), new_squares, side)
+    ]
+    if not overlapping:
+        return [*territories, new]
+    kept = [t for t in territories if not any(t is o for o in overlapping)]
+    merged = Territory(
+        squares=sum((t.squares for t in overlapping), ()) + new.squares,
+        readings=sum((t.readings for t in overlapping), ()) + new.readings,
+        generation=min(t.generation for t in overlapping),
+    )
+    return [*kept, merged]
+
+
+def free_fallback_points(area: Rect, centres: FloatArray, side: float) -> FloatArray:
+    """Deterministic candidate points outside every square: a grid plus points just off each square.
+
+    The grid spacing is a quarter of the square side, so any free patch of the area at least
+    half a square wide contains a candidate.
+    """
+    half = side / 2
+    eps = 1e-6 * max(1.0, side)
+    ring = np.array([[dx, dy] for dx in (-1, 0, 1) for dy in (-1, 0, 1) if dx or dy], dtype=float)
+    off_squares = (centres[:, None, :] + ring[None, :, :] * (half + eps)).reshape(-1, 2)
+    candidates = np.vstack([area.grid(side / 4), area.clip(off_squares)])
+    return candidates[~in_squares(candidates, centres, half)]
+
+
+def expel(
+    targets: FloatArray,
+    centres: FloatArray,
+    side: float,
+    area: Rect,
+    rng: np.random.Generator,
+    step: float,
+    retries: int,
+    beta: float,
+    fallback: FloatArray,
+) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """Move every target that lies in a territory out of it by a large-step Lévy flight.
+
+    Each such target gets ``retries`` flights from where it fell, drawn at once (so the number
+    of random draws does not depend on the outcome); the first one that lands in the free area
+    is taken. If none does, the nearest point of ``fallback`` (free, inside the area) is taken,
+    so expulsion always terminates. Returns the new targets and which were expelled.
+    """
+    half = side / 2
+    inside = in_squares(targets, centres, half)
+    if not inside.any():
+        return targets, inside
+    out = targets.copy()
+    fallen = targets[inside]
+    flights = step * levy_steps(rng, (retries, len(fallen), 2), beta)
+    candidates = area.clip(fallen[None, :, :] + flights)
+    free = ~in_squares(candidates.reshape(-1, 2), centres, half).reshape(retries, len(fallen))
+    first = free.argmax(axis=0)
+    chosen = candidates[first, np.arange(len(fallen))]
+    stuck = ~free.any(axis=0)
+    if stuck.any():
+        if len(fallback) == 0:
+            raise AreaExhausted("territories cover the whole search area")
+        nearest = np.linalg.norm(fallen[stuck, None, :] - fallback[None, :, :], axis=-1).argmin(
+            axis=1
+        )
+        chosen[stuck] = fallback[nearest]
+    out[inside] = chosen
+    return out, inside
+
+
+class AreaExhausted(RuntimeError):
+    """No free area is left outside the territories: the search has nowhere to go."""

@@ -1,0 +1,214 @@
+"""Monte-Carlo trials of a mission in the in-process simulation, scored against ground truth.
+
+Trial t of seed S always draws from the same streams (``SeedSequence(S).spawn``), whatever the
+number of worker processes, so results are reproducible and independent of ``jobs``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Callable, Iterator
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from statistics import median
+from typing import Literal
+
+import numpy as np
+from scipy.stats import binomtest
+
+from planner.engine import ClassicalCSA, make_engine
+from planner.fleets.sim import SimFleet
+from planner.loop import MissionOutcome, StopReason, run_mission
+from planner.mission.schema import Mission
+from planner.scoring import ClassicalRequirement, ImprovedRequirement, match_sources
+from planner.world.plume import Plume
+
+StopMode = Literal["requirement", "mission"]
+
+
+@dataclass(frozen=True)
+class TrialResult:
+    trial: int
+    success: bool
+    stop_reason: str
+    search_time_h: float
+    generations: int
+    distance_m: float
+    samples: int
+    localisation_errors_m: tuple[float, ...]
+    false_declarations: int
+    missed_sources: int
+    territory_fraction: float
+    declared: tuple[tuple[float, float], ...]
+
+
+def with_algorithm(mission: Mission, algorithm: str | None) -> Mission:
+    if algorithm is None or algorithm == mission.algorithm.name:
+        return mission
+    return dataclasses.replace(
+        mission, algorithm=dataclasses.replace(mission.algorithm, name=algorithm)
+    )
+
+
+def trial_streams(seed: int, trial: int) -> tuple[np.random.Generator, np.random.Generator]:
+    """The engine's and the world's generators for one trial (independent streams)."""
+    engine_seq, world_seq = np.random.SeedSequence([seed, trial]).spawn(2)
+    return np.random.default_rng(engine_seq), np.random.default_rng(world_seq)
+
+
+def build_trial(mission: Mission, seed: int, trial: int) -> tuple[ClassicalCSA, SimFleet, Plume]:
+    if mission.simulation is None:
+        raise ValueError("the mission has no [simulation] block to simulate")
+    sim = mission.simulation
+    engine_rng, world_rng = trial_streams(seed, trial)
+    plume = Plume(sim.sources, sim.plume)
+    engine = make_engine(
+        mission.algorithm,
+        mission.area,
+        mission.start,
+        range(1, mission.swarm.robots + 1),
+        engine_rng,
+    )
+    fleet = SimFleet(plume, sim.sensor, mission.swarm.speed, world_rng)
+    return engine, fleet, plume
+
+
+def requirement_for(mission: Mission, plume: Plume) -> Callable[[ClassicalCSA], bool]:
+    cfg = mission.algorithm
+    if cfg.name == "improved":
+        return ImprovedRequirement(plume.sources_xy, cfg.territory_side)
+    largest = plume.sources_xy[int(np.argmax(plume.rates))]
+    return ClassicalRequirement(largest, cfg.territory_side, cfg.n_hat)
+
+
+def score(
+    mission: Mission,
+    engine: ClassicalCSA,
+    plume: Plume,
+    outcome: MissionOutcome,
+    trial: int,
+    success: bool,
+) -> TrialResult:
+    cfg = mission.algorithm
+    if cfg.name == "improved":
+        declared, truth = engine.declared_sources, plume.sources_xy
+        fraction = engine.territory_fraction()  # type: ignore[attr-defined]
+    else:
+        best = engine.best
+        declared = np.empty((0, 2)) if best is None else best[0][None, :]
+        truth = plume.sources_xy[[int(np.argmax(plume.rates))]]
+        fraction = 0.0
+    m = match_sources(declared, truth, cfg.territory_side / 2)
+    return TrialResult(
+        trial=trial,
+        success=success,
+        stop_reason=outcome.stop_reason.value,
+        search_time_h=outcome.search_time_s / 3600.0,
+        generations=outcome.generations,
+        distance_m=outcome.distance_m,
+        samples=outcome.samples,
+        localisation_errors_m=m.errors_m,
+        false_declarations=m.false_declarations,
+        missed_sources=m.missed_sources,
+        territory_fraction=fraction,
+        declared=tuple((float(x), float(y)) for x, y in declared),
+    )
+
+
+def run_trial(
+    mission: Mission, seed: int, trial: int, stop_mode: StopMode = "requirement"
+) -> TrialResult:
+    """One trial; success is the strict requirement, met during the run or (mission mode) at its end."""
+    engine, fleet, plume = build_trial(mission, seed, trial)
+    requirement = requirement_for(mission, plume)
+    outcome = run_mission(
+        engine, fleet, mission.stop, requirement if stop_mode == "requirement" else None
+    )
+    success = outcome.stop_reason is StopReason.REQUIREMENT or (
+        stop_mode == "mission" and requirement(engine)
+    )
+    return score(mission, engine, plume, outcome, trial, success)
+
+
+def _run_chunk(args: tuple[Mission, int, list[int], StopMode]) -> list[TrialResult]:
+    mission, seed, trials, stop_mode = args
+    return [run_trial(mission, seed, t, stop_mode) for t in trials]
+
+
+def run_trials(
+    mission: Mission,
+    trials: int,
+    seed: int,
+    jobs: int = 1,
+    stop_mode: StopMode = "requirement",
+    progress: Callable[[int], None] | None = None,
+) -> list[TrialResult]:
+    """Run ``trials`` trials, in ``jobs`` processes; ``progress(n)`` is called as n more finish."""
+    indices = list(range(trials))
+    if jobs <= 1 or trials < 2:
+        results = []
+        for t in indices:
+            results.append(run_trial(mission, seed, t, stop_mode))
+            if progress:
+                progress(1)
+        return results
+    size = max(1, math.ceil(trials / (jobs * 4)))
+    chunks = [indices[i : i + size] for i in range(0, trials, size)]
+    results = []
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        for chunk in pool.map(_run_chunk, [(mission, seed, c, stop_mode) for c in chunks]):
+            results.extend(chunk)
+            if progress:
+                progress(len(chunk))
+    return sorted(results, key=lambda r: r.trial)
+
+
+@dataclass(frozen=True)
+class Summary:
+    algorithm: str
+    trials: int
+    successes: int
+    success_rate: float
+    success_rate_ci95: tuple[float, float]
+    median_search_time_h: float | None
+    search_time_quartiles_h: tuple[float, float] | None
+    mean_localisation_error_m: float | None
+    mean_distance_m: float
+    median_generations: float
+    mean_samples: float
+    mean_false_declarations: float
+    mean_missed_sources: float
+    mean_territory_fraction: float
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def _quantiles(values: list[float]) -> Iterator[float]:
+    return (float(q) for q in np.quantile(values, [0.25, 0.75]))
+
+
+def summarise(algorithm: str, results: list[TrialResult]) -> Summary:
+    """Success with a 95% Wilson interval; search time over the successful trials."""
+    n = len(results)
+    k = sum(r.success for r in results)
+    ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+    times = [r.search_time_h for r in results if r.success]
+    errors = [e for r in results for e in r.localisation_errors_m]
+    return Summary(
+        algorithm=algorithm,
+        trials=n,
+        successes=k,
+        success_rate=k / n,
+        success_rate_ci95=(float(ci.low), float(ci.high)),
+        median_search_time_h=median(times) if times else None,
+        search_time_quartiles_h=tuple(_quantiles(times)) if times else None,  # type: ignore[arg-type]
+        mean_localisation_error_m=float(np.mean(errors)) if errors else None,
+        mean_distance_m=float(np.mean([r.distance_m for r in results])),
+        median_generations=float(median(r.generations for r in results)),
+        mean_samples=float(np.mean([r.samples for r in results])),
+        mean_false_declarations=float(np.mean([r.false_declarations for r in results])),
+        mean_missed_sources=float(np.mean([r.missed_sources for r in results])),
+        mean_territory_fraction=float(np.mean([r.territory_fraction for r in results])),
+    )

@@ -1,0 +1,113 @@
+"""THE mission loop: ask -> fleet -> tell until a stop rule fires.
+
+The in-process simulation, the MAVLink missions and the log replay all run this one loop;
+only the fleet differs. Observers see every generation (for logs and live views).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from enum import Enum
+
+import numpy as np
+
+from planner.engine import AreaExhausted, ClassicalCSA, Targets
+from planner.fleets.base import Fleet, FlightReport
+from planner.mission.schema import StopRules
+
+
+class StopReason(str, Enum):
+    REQUIREMENT = "requirement met"
+    BUDGET = "flight-time budget spent"
+    STALL = "stalled: no new territory"
+    MAX_GENERATIONS = "generation limit"
+    AREA_EXHAUSTED = "territories cover the whole area"
+    NO_ROBOTS = "no robots left"
+
+
+@dataclass(frozen=True)
+class Generation:
+    """One pass of the loop, as an observer sees it."""
+
+    targets: Targets
+    report: FlightReport
+    search_time_s: float
+
+
+@dataclass(frozen=True)
+class MissionOutcome:
+    stop_reason: StopReason
+    generations: int
+    """Generations flown after the deployment."""
+    search_time_s: float
+    """The paper's t_total: the sum over generations of the slowest robot's flight time."""
+    deploy_time_s: float
+    distance_m: float
+    """Total distance flown by all robots, deployment included."""
+    samples: int
+
+
+Requirement = Callable[[ClassicalCSA], bool]
+Observer = Callable[[Generation], None]
+
+
+def run_mission(
+    engine: ClassicalCSA,
+    fleet: Fleet,
+    stop: StopRules,
+    requirement: Requirement | None = None,
+    observer: Observer | None = None,
+) -> MissionOutcome:
+    """Fly the search until the requirement (benchmarks only), the budget or a stall rule ends it."""
+    budget_s = stop.flight_time_budget_h * 3600.0
+    search_time = deploy_time = distance = 0.0
+    last_progress, progress_mark = 0, _progress_mark(engine)
+    reason = StopReason.MAX_GENERATIONS
+    while engine.generation < stop.max_generations:
+        if not engine.active_ids:
+            reason = StopReason.NO_ROBOTS
+            break
+        try:
+            targets = engine.ask()
+        except AreaExhausted:
+            reason = StopReason.AREA_EXHAUSTED
+            break
+        report = fleet.fly_to(targets)
+        lost = set(targets.robot_ids) - set(report.robot_ids)
+        if lost:
+            engine.drop(sorted(lost))
+        engine.tell(report.robot_ids, report.positions, report.readings)
+        distance += float(report.distances.sum())
+        if targets.generation == 0:
+            deploy_time += report.elapsed_s
+        else:
+            search_time += report.elapsed_s
+        if observer is not None:
+            observer(Generation(targets, report, search_time))
+        if engine.generation == 0:
+            continue
+        if requirement is not None and requirement(engine):
+            reason = StopReason.REQUIREMENT
+            break
+        if search_time >= budget_s:
+            reason = StopReason.BUDGET
+            break
+        mark = _progress_mark(engine)
+        if mark != progress_mark:
+            progress_mark, last_progress = mark, engine.generation
+        elif stop.stall_generations and engine.generation - last_progress >= stop.stall_generations:
+            reason = StopReason.STALL
+            break
+    return MissionOutcome(
+        reason, engine.generation, search_time, deploy_time, distance, engine.samples
+    )
+
+
+def _progress_mark(engine: ClassicalCSA) -> object:
+    """What counts as progress for the stall rule: a new territory, or (classical) a better best."""
+    territories = getattr(engine, "territories", None)
+    if territories is not None:
+        return sum(len(t.squares) for t in territories)
+    best = engine.best
+    return None if best is None else float(np.round(best[1], 12))
