@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from enum import Enum
+from enum import StrEnum
 
 import numpy as np
 
@@ -17,7 +17,7 @@ from planner.fleets.base import Fleet, FlightReport
 from planner.mission.schema import StopRules
 
 
-class StopReason(str, Enum):
+class StopReason(StrEnum):
     REQUIREMENT = "requirement met"
     BUDGET = "flight-time budget spent"
     STALL = "stalled: no new territory"
@@ -99,9 +99,7 @@ def run_mission(
         elif stop.stall_generations and engine.generation - last_progress >= stop.stall_generations:
             reason = StopReason.STALL
             break
-    return MissionOutcome(
-        reason, engine.generation, search_time, deploy_time, distance, engine.samples
-    )
+    return MissionOutcome(reason, engine.generation, search_time, deploy_time, distance, engine.samples)
 
 
 def _progress_mark(engine: ClassicalCSA) -> object:

@@ -55,9 +55,7 @@ class ImprovedRequirement:
             self._last = key
             m = match_sources(declared, self.truth, self.tolerance)
             self._met = (
-                len(declared) == len(self.truth)
-                and m.false_declarations == 0
-                and m.missed_sources == 0
+                len(declared) == len(self.truth) and m.false_declarations == 0 and m.missed_sources == 0
             )
         return self._met
 

@@ -34,9 +34,7 @@ def make_engine(
 def engine_from_dict(data: dict[str, Any]) -> ClassicalCSA:
     config = SearchConfig(**data["config"])
     rng = np.random.Generator(getattr(np.random, data["rng"]["bit_generator"])())
-    engine = make_engine(
-        config, Rect(**data["area"]), Rect(**data["start"]), data["robot_ids"], rng
-    )
+    engine = make_engine(config, Rect(**data["area"]), Rect(**data["start"]), data["robot_ids"], rng)
     engine._load(data)
     return engine
 

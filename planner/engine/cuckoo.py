@@ -205,9 +205,7 @@ class ClassicalCSA:
         self.positions = _none_to_nan(data["positions"], (len(self.robot_ids), 2))
         self.readings = _none_to_nan(data["readings"], (len(self.robot_ids),))
         self.nest_positions = _none_to_nan(data["nest_positions"], (len(self.robot_ids), 2))
-        self.nest_fitness = np.array(
-            [-np.inf if f is None else f for f in data["nest_fitness"]], dtype=float
-        )
+        self.nest_fitness = np.array([-np.inf if f is None else f for f in data["nest_fitness"]], dtype=float)
         self.generation = int(data["generation"])
         self.samples = int(data["samples"])
         self.rejected_readings = int(data["rejected_readings"])

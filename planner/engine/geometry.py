@@ -76,9 +76,7 @@ class Rect:
         """Points of a regular grid covering the rectangle, edges included."""
         nx = max(2, int(np.ceil(self.width / spacing)) + 1)
         ny = max(2, int(np.ceil(self.height / spacing)) + 1)
-        gx, gy = np.meshgrid(
-            np.linspace(self.x_min, self.x_max, nx), np.linspace(self.y_min, self.y_max, ny)
-        )
+        gx, gy = np.meshgrid(np.linspace(self.x_min, self.x_max, nx), np.linspace(self.y_min, self.y_max, ny))
         return np.column_stack([gx.ravel(), gy.ravel()])
 
 

@@ -21,9 +21,7 @@ def mantegna_sigma(beta: float) -> float:
     return (numerator / denominator) ** (1 / beta)
 
 
-def levy_steps(
-    rng: np.random.Generator, shape: tuple[int, ...], beta: float = 1.5
-) -> NDArray[np.float64]:
+def levy_steps(rng: np.random.Generator, shape: tuple[int, ...], beta: float = 1.5) -> NDArray[np.float64]:
     """Unit-scale Lévy steps of the given shape (each entry one coordinate of one step)."""
     u = rng.normal(0.0, mantegna_sigma(beta), shape)
     v = rng.normal(0.0, 1.0, shape)

@@ -86,9 +86,7 @@ def squares_overlap(a: FloatArray, b: FloatArray, side: float) -> bool:
 def merge_territory(territories: list[Territory], new: Territory, side: float) -> list[Territory]:
     """Add ``new``, merging it with every territory it overlaps into one, equation (10)."""
     new_squares = np.asarray(new.squares)
-    overlapping = [
-        t for t in territories if squares_overlap(np.asarray(t.squares), new_squares, side)
-    ]
+    overlapping = [t for t in territories if squares_overlap(np.asarray(t.squares), new_squares, side)]
     if not overlapping:
         return [*territories, new]
     kept = [t for t in territories if not any(t is o for o in overlapping)]
@@ -147,9 +145,7 @@ def expel(
     if stuck.any():
         if len(fallback) == 0:
             raise AreaExhausted("territories cover the whole search area")
-        nearest = np.linalg.norm(fallen[stuck, None, :] - fallback[None, :, :], axis=-1).argmin(
-            axis=1
-        )
+        nearest = np.linalg.norm(fallen[stuck, None, :] - fallback[None, :, :], axis=-1).argmin(axis=1)
         chosen[stuck] = fallback[nearest]
     out[inside] = chosen
     return out, inside

@@ -46,9 +46,7 @@ class TrialResult:
 def with_algorithm(mission: Mission, algorithm: str | None) -> Mission:
     if algorithm is None or algorithm == mission.algorithm.name:
         return mission
-    return dataclasses.replace(
-        mission, algorithm=dataclasses.replace(mission.algorithm, name=algorithm)
-    )
+    return dataclasses.replace(mission, algorithm=dataclasses.replace(mission.algorithm, name=algorithm))
 
 
 def trial_streams(seed: int, trial: int) -> tuple[np.random.Generator, np.random.Generator]:
@@ -116,15 +114,11 @@ def score(
     )
 
 
-def run_trial(
-    mission: Mission, seed: int, trial: int, stop_mode: StopMode = "requirement"
-) -> TrialResult:
+def run_trial(mission: Mission, seed: int, trial: int, stop_mode: StopMode = "requirement") -> TrialResult:
     """One trial; success is the strict requirement, met during the run or (mission mode) at its end."""
     engine, fleet, plume = build_trial(mission, seed, trial)
     requirement = requirement_for(mission, plume)
-    outcome = run_mission(
-        engine, fleet, mission.stop, requirement if stop_mode == "requirement" else None
-    )
+    outcome = run_mission(engine, fleet, mission.stop, requirement if stop_mode == "requirement" else None)
     success = outcome.stop_reason is StopReason.REQUIREMENT or (
         stop_mode == "mission" and requirement(engine)
     )
