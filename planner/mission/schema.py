@@ -9,6 +9,7 @@ from annotated_types import Ge, Gt, Len
 
 from planner.engine.config import SearchConfig
 from planner.engine.geometry import Rect
+from planner.mission.geo import CMAC, GeoPoint
 from planner.world.plume import PlumeModel, Source
 from planner.world.sensor import SensorModel
 
@@ -21,6 +22,8 @@ class Site:
 
     name: Annotated[str, Len(1, 200)]
     description: str = ""
+    origin: GeoPoint = CMAC
+    """WGS-84 origin of the local east/north frame the area is given in."""
 
 
 @dataclass(frozen=True)
@@ -32,6 +35,8 @@ class Swarm:
     """Horizontal flight speed, m/s (the paper's 3600 m/h)."""
     start: Rect | None = None
     """Where the initial positions are drawn uniformly; the whole area when absent."""
+    launch: tuple[float, float] | None = None
+    """Launch point (east, north) in metres; the vehicles' homes are spread around it."""
 
 
 @dataclass(frozen=True)
@@ -72,6 +77,8 @@ class Mission:
     def __post_init__(self) -> None:
         if self.swarm.start is not None and not self.area.contains_rect(self.swarm.start):
             raise ValueError("swarm.start must lie inside the search area")
+        if self.swarm.launch is not None and not self.area.contains(self.swarm.launch):
+            raise ValueError(f"swarm.launch {self.swarm.launch} lies outside the search area")
         if self.algorithm.n_hat > self.swarm.robots:
             raise ValueError(
                 f"algorithm.n_hat ({self.algorithm.n_hat}) exceeds swarm.robots "
