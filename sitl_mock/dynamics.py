@@ -1,0 +1,239 @@
+"""A point-mass copter stepped in fixed steps of simulated time: guidance goals, limits, battery.
+
+Plain floats and ``math`` rather than numpy: one step is a handful of operations, and numpy's
+per-call overhead would dominate when one process flies a hundred vehicles at speed-up 100.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import Enum
+
+import numpy as np
+
+GRAVITY = 9.80665
+
+
+@dataclass(frozen=True)
+class CopterConfig:
+    """Physical limits of the model; the speeds are the initial values of the matching parameters."""
+
+    max_speed: float = 1.0
+    """Horizontal cruise speed, m/s (WP_SPD; the paper's 3600 m/h)."""
+    max_accel: float = 1.0
+    """Horizontal acceleration limit, m/s^2."""
+    climb_rate: float = 2.5
+    """WP_SPD_UP, m/s."""
+    descent_rate: float = 1.5
+    """WP_SPD_DN, m/s: also LAND's descent rate above ``land_alt_low``."""
+    land_speed: float = 0.5
+    """LAND_SPD_MS, m/s: LAND's final descent rate."""
+    land_alt_low: float = 10.0
+    """LAND_ALT_LOW_M, m: below this LAND slows to ``land_speed``."""
+    vertical_accel: float = 2.5
+    """Vertical acceleration limit, m/s^2."""
+    position_gain: float = 2.0
+    """1/s: speed demand per metre of remaining error near a target (a P controller's tail)."""
+    battery_endurance_s: float = 12 * 3600.0
+    """Hover time from full, s; much longer than a real copter so the paper's 10 h budget fits."""
+    battery_ground_fraction: float = 0.05
+    """Drain while armed on the ground, as a fraction of the hover drain."""
+    battery_capacity_mah: float = 5000.0
+    battery_full_v: float = 12.6
+    battery_empty_v: float = 10.5
+    gps_noise_m: float = 0.0
+    """Standard deviation of the white noise on reported horizontal positions, m (vertical 1.5x)."""
+
+    def __post_init__(self) -> None:
+        for name in (
+            "max_speed",
+            "max_accel",
+            "climb_rate",
+            "descent_rate",
+            "land_speed",
+            "vertical_accel",
+            "position_gain",
+            "battery_endurance_s",
+            "battery_capacity_mah",
+        ):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"CopterConfig.{name} must be above 0, got {getattr(self, name)}")
+        if self.gps_noise_m < 0:
+            raise ValueError(f"CopterConfig.gps_noise_m must be at least 0, got {self.gps_noise_m}")
+
+
+class Goal(Enum):
+    """What the guidance is doing; the autopilot's flight modes map onto these."""
+
+    IDLE = "idle"
+    POSITION = "position"
+    VELOCITY = "velocity"
+    LAND = "land"
+    SINK = "sink"
+    """Pilot modes with no RC input: throttle low, the copter sinks (as SITL does without RC)."""
+
+
+def _approach_speed(distance: float, limit: float, accel: float, gain: float) -> float:
+    """Speed demand that reaches a target without overshoot: cruise, braking curve, then a P tail."""
+    return min(limit, math.sqrt(2.0 * accel * distance), gain * distance)
+
+
+class Copter:
+    """True state in the vehicle's own frame: metres east, north, up from its home."""
+
+    __slots__ = (
+        "battery",
+        "config",
+        "goal",
+        "landed",
+        "motors",
+        "pos",
+        "speed",
+        "speed_dn",
+        "speed_up",
+        "target",
+        "touchdowns",
+        "vel",
+    )
+
+    def __init__(self, config: CopterConfig) -> None:
+        self.config = config
+        self.pos = [0.0, 0.0, 0.0]
+        self.vel = [0.0, 0.0, 0.0]
+        self.target = [0.0, 0.0, 0.0]
+        """Position goal (east, north, up) or velocity goal (ve, vn, vu), depending on ``goal``."""
+        self.goal = Goal.IDLE
+        self.landed = True
+        self.motors = False
+        self.speed = config.max_speed
+        self.speed_up = config.climb_rate
+        self.speed_dn = config.descent_rate
+        self.battery = 1.0
+        self.touchdowns = 0
+
+    # --- goals -------------------------------------------------------------------------------
+    def goto(self, east: float, north: float, up: float) -> None:
+        self.goal = Goal.POSITION
+        self.target = [east, north, up]
+
+    def hold(self) -> None:
+        """Hold where it is now (BRAKE, end of a velocity target, mode changes in flight)."""
+        self.goto(self.pos[0], self.pos[1], self.pos[2])
+
+    def fly_velocity(self, ve: float, vn: float, vu: float) -> None:
+        self.goal = Goal.VELOCITY
+        self.target = [ve, vn, vu]
+
+    def land(self) -> None:
+        self.goal = Goal.LAND
+        self.target = [self.pos[0], self.pos[1], 0.0]
+
+    def sink(self) -> None:
+        self.goal = Goal.SINK
+        self.target = [self.pos[0], self.pos[1], 0.0]
+
+    def horizontal_distance_to(self, east: float, north: float) -> float:
+        return math.hypot(east - self.pos[0], north - self.pos[1])
+
+    # --- physics -----------------------------------------------------------------------------
+    def step(self, dt: float) -> bool:
+        """Advance by ``dt`` simulated seconds; True on the step that touches down."""
+        cfg = self.config
+        if not self.motors:
+            if self.landed:
+                self.vel = [0.0, 0.0, 0.0]
+                return False
+            self.vel[2] -= GRAVITY * dt  # motors off in the air: it falls
+            return self._integrate(dt)
+        if self.landed:
+            if self.goal in (Goal.IDLE, Goal.LAND, Goal.SINK):
+                return False
+            if self.goal == Goal.POSITION and self.target[2] <= self.pos[2]:
+                return False
+            if self.goal == Goal.VELOCITY and self.target[2] <= 0:
+                return False
+            self.landed = False
+        self._drain(dt, airborne=True)
+        ve_des, vn_des, vu_des = self._demand()
+        a = cfg.max_accel * dt
+        dve, dvn = ve_des - self.vel[0], vn_des - self.vel[1]
+        dh = math.hypot(dve, dvn)
+        if dh > a:
+            dve, dvn = dve * a / dh, dvn * a / dh
+        self.vel[0] += dve
+        self.vel[1] += dvn
+        av = cfg.vertical_accel * dt
+        self.vel[2] += max(-av, min(av, vu_des - self.vel[2]))
+        return self._integrate(dt)
+
+    def _demand(self) -> tuple[float, float, float]:
+        cfg = self.config
+        goal, t, p = self.goal, self.target, self.pos
+        if goal == Goal.VELOCITY:
+            ve, vn = t[0], t[1]
+            h = math.hypot(ve, vn)
+            if h > self.speed:
+                ve, vn = ve * self.speed / h, vn * self.speed / h
+            return ve, vn, max(-self.speed_dn, min(self.speed_up, t[2]))
+        de, dn = t[0] - p[0], t[1] - p[1]
+        dist = math.hypot(de, dn)
+        if dist > 1e-9:
+            s = _approach_speed(dist, self.speed, cfg.max_accel, cfg.position_gain) / dist
+            ve, vn = de * s, dn * s
+        else:
+            ve = vn = 0.0
+        if goal == Goal.LAND:
+            return ve, vn, -(self.speed_dn if p[2] > cfg.land_alt_low else cfg.land_speed)
+        if goal == Goal.SINK:
+            return ve, vn, -cfg.climb_rate
+        du = t[2] - p[2]
+        limit = self.speed_up if du > 0 else self.speed_dn
+        vu = math.copysign(_approach_speed(abs(du), limit, cfg.vertical_accel, cfg.position_gain), du)
+        return ve, vn, vu
+
+    def _integrate(self, dt: float) -> bool:
+        p, v = self.pos, self.vel
+        p[0] += v[0] * dt
+        p[1] += v[1] * dt
+        p[2] += v[2] * dt
+        if p[2] <= 0.0 and not self.landed:
+            p[2] = 0.0
+            self.vel = [0.0, 0.0, 0.0]
+            self.landed = True
+            self.touchdowns += 1
+            return True
+        return False
+
+    def _drain(self, dt: float, airborne: bool) -> None:
+        cfg = self.config
+        rate = 1.0 if airborne else cfg.battery_ground_fraction
+        self.battery = max(0.0, self.battery - rate * dt / cfg.battery_endurance_s)
+
+    def idle_on_ground(self, dt: float) -> None:
+        """Armed on the ground with motors spinning: a small drain."""
+        if self.motors and self.landed:
+            self._drain(dt, airborne=False)
+
+    # --- what the sensors report -------------------------------------------------------------
+    @property
+    def voltage(self) -> float:
+        cfg = self.config
+        return cfg.battery_empty_v + (cfg.battery_full_v - cfg.battery_empty_v) * self.battery
+
+    @property
+    def current_a(self) -> float:
+        """Battery current, A: the capacity over the endurance while flying, a trickle otherwise."""
+        cfg = self.config
+        if not self.motors:
+            return 0.0
+        hover = cfg.battery_capacity_mah / 1000.0 / (cfg.battery_endurance_s / 3600.0)
+        return hover if not self.landed else hover * cfg.battery_ground_fraction
+
+    def gps_offset(self, rng: np.random.Generator | None) -> tuple[float, float, float]:
+        """Error added to a reported position; zero (and no draw) when GPS noise is off."""
+        sigma = self.config.gps_noise_m
+        if sigma <= 0 or rng is None:
+            return 0.0, 0.0, 0.0
+        e, n, u = rng.normal(0.0, sigma, 3)
+        return float(e), float(n), float(u) * 1.5

@@ -1,0 +1,513 @@
+"""The sans-I/O ArduCopter imitation, message by message, in simulated time (no sockets)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from planner.mission.geo import CMAC, to_geodetic, to_local
+from planner.world.plume import Plume, PlumeModel, Source
+from planner.world.sensor import SensorModel
+from sitl_mock.autopilot import Autopilot, AutopilotConfig, Mode
+from sitl_mock.dynamics import Copter, CopterConfig
+from sitl_mock.frame import HomeFrame
+from sitl_mock.sensor import GasConfig, GasSensor, first_order_lag
+
+R = mavlink2
+GCS = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
+PARSER = mavlink2.MAVLink(None)
+HOME_ENU = (10.0, 20.0)
+PLUME = Plume((Source(30.0, 25.0, 5.0),), PlumeModel(wind_speed=0.5, diffusion=1.0))
+
+
+def wire(msg: mavlink2.MAVLink_message) -> mavlink2.MAVLink_message:
+    """Round-trip through real MAVLink 2 bytes so the vehicle sees what a socket would deliver."""
+    out = PARSER.parse_buffer(msg.pack(GCS))
+    assert out and len(out) == 1
+    return out[0]
+
+
+def make(**overrides: object) -> Autopilot:
+    cfg = AutopilotConfig(**overrides)  # type: ignore[arg-type]
+    lat, lon, alt = (float(v) for v in to_geodetic(CMAC, *HOME_ENU, 0.0))
+    sensor = GasSensor(PLUME, SensorModel(), np.random.default_rng(1))
+    return Autopilot(cfg, HomeFrame(lat, lon, alt), HOME_ENU, sensor, np.random.default_rng(2))
+
+
+class Sim:
+    """Drives an autopilot in simulated time and keeps everything it sent, with the send time."""
+
+    def __init__(self, ap: Autopilot) -> None:
+        self.ap = ap
+        self.t = 0.0
+        self.sent: list[tuple[float, mavlink2.MAVLink_message]] = []
+
+    def run(self, until: float, step: float = 0.05) -> None:
+        while self.t < until - 1e-9:
+            self.t = min(until, self.t + step)
+            self.sent += [(self.t, m) for m in self.ap.tick(self.t)]
+
+    def send(self, msg: mavlink2.MAVLink_message) -> list[mavlink2.MAVLink_message]:
+        out = self.ap.handle(wire(msg), self.t)
+        self.sent += [(self.t, m) for m in out]
+        return out
+
+    def command(self, command: int, *params: float) -> int:
+        p = [*params, 0, 0, 0, 0, 0, 0, 0][:7]
+        out = self.send(R.MAVLink_command_long_message(1, 1, command, 0, *p))
+        acks = [m for m in out if m.get_type() == "COMMAND_ACK"]
+        assert len(acks) == 1 and acks[0].command == command
+        return acks[0].result
+
+    def of(self, kind: str, since: float = -1.0) -> list[mavlink2.MAVLink_message]:
+        return [m for t, m in self.sent if m.get_type() == kind and t >= since]
+
+    def texts(self) -> list[tuple[int, str]]:
+        return [(m.severity, m.text) for m in self.of("STATUSTEXT")]
+
+    def heartbeat(self) -> mavlink2.MAVLink_message:
+        return self.ap._heartbeat()
+
+    def guided_armed_in_air(self, alt: float = 10.0) -> None:
+        self.run(self.ap.config.position_estimate_s + 0.1)
+        assert self.command(R.MAV_CMD_DO_SET_MODE, 1, Mode.GUIDED) == R.MAV_RESULT_ACCEPTED
+        assert self.command(R.MAV_CMD_COMPONENT_ARM_DISARM, 1) == R.MAV_RESULT_ACCEPTED
+        assert self.command(R.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, alt) == R.MAV_RESULT_ACCEPTED
+        self.run(self.t + alt / 2.5 + 6)
+        assert abs(self.ap.copter.pos[2] - alt) < 0.1
+
+
+def local_target(x: float, y: float, z: float, mask: int = 3576, vx: float = 0.0) -> mavlink2.MAVLink_message:
+    return R.MAVLink_set_position_target_local_ned_message(
+        0, 1, 1, R.MAV_FRAME_LOCAL_NED, mask, x, y, z, vx, 0, 0, 0, 0, 0, 0, 0
+    )
+
+
+def global_target(east: float, north: float, rel_alt: float, ap: Autopilot) -> mavlink2.MAVLink_message:
+    lat, lon, _ = (float(v) for v in to_geodetic(CMAC, east, north, 0.0))
+    return R.MAVLink_set_position_target_global_int_message(
+        0,
+        1,
+        1,
+        R.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        3576,
+        round(lat * 1e7),
+        round(lon * 1e7),
+        rel_alt,
+        0,
+        0,
+        0,
+        0,
+        0,
+        0,
+        0,
+        0,
+    )
+
+
+# --------------------------------------------------------------------------------------- boot
+def test_boot_status_then_standby_and_messages_ignored_while_booting() -> None:
+    sim = Sim(make(boot_s=2.0))
+    sim.run(0.5)
+    assert sim.of("HEARTBEAT")[0].system_status == R.MAV_STATE_BOOT
+    sim.send(R.MAVLink_set_mode_message(1, 1, Mode.GUIDED))
+    assert sim.send(R.MAVLink_command_long_message(1, 1, 176, 0, 1, 4, 0, 0, 0, 0, 0)) == []
+    sim.run(3.0)
+    hb = sim.of("HEARTBEAT")[-1]
+    assert hb.system_status == R.MAV_STATE_STANDBY and hb.custom_mode == Mode.STABILIZE
+    assert (R.MAV_SEVERITY_INFO, "ArduPilot Ready") in sim.texts()
+
+
+def test_only_heartbeat_statustext_timesync_home_and_gas_without_a_request() -> None:
+    sim = Sim(make())
+    sim.run(30.0)
+    kinds = {m.get_type() for _, m in sim.sent}
+    assert kinds == {
+        "HEARTBEAT",
+        "STATUSTEXT",
+        "TIMESYNC",
+        "HOME_POSITION",
+        "GPS_GLOBAL_ORIGIN",
+        "NAMED_VALUE_FLOAT",
+    }
+    assert 29 <= len(sim.of("HEARTBEAT")) <= 31
+    assert len(sim.of("HOME_POSITION")) == 1
+    assert 2 <= len(sim.of("TIMESYNC")) <= 3
+    hb = sim.of("HEARTBEAT")[-1]
+    assert (hb.type, hb.autopilot, hb.base_mode, hb.mavlink_version) == (2, 3, 81, 3)
+
+
+# ------------------------------------------------------------------------------------- arming
+def test_arming_before_position_estimate_fails_with_critical_prearm_text() -> None:
+    sim = Sim(make(position_estimate_s=5.0))
+    sim.run(2.0)
+    assert sim.command(R.MAV_CMD_DO_SET_MODE, 1, Mode.GUIDED) == R.MAV_RESULT_ACCEPTED
+    assert sim.command(R.MAV_CMD_COMPONENT_ARM_DISARM, 1) == R.MAV_RESULT_FAILED
+    assert (R.MAV_SEVERITY_CRITICAL, "PreArm: Need Position Estimate") in sim.texts()
+    assert not sim.ap.armed
+    sim.run(5.2)
+    assert sim.command(R.MAV_CMD_COMPONENT_ARM_DISARM, 1) == R.MAV_RESULT_ACCEPTED
+    assert sim.command(R.MAV_CMD_COMPONENT_ARM_DISARM, 1) == R.MAV_RESULT_ACCEPTED  # already armed
+    assert sim.heartbeat().base_mode == 217
+
+
+def test_auto_disarm_after_disarm_delay_on_the_ground() -> None:
+    sim = Sim(make())
+    sim.run(3.5)
+    sim.command(R.MAV_CMD_DO_SET_MODE, 1, Mode.GUIDED)
+    assert sim.command(R.MAV_CMD_COMPONENT_ARM_DISARM, 1) == R.MAV_RESULT_ACCEPTED
+    armed_at = sim.t
+    sim.run(armed_at + 9.8)
+    assert sim.ap.armed
+    sim.run(armed_at + 10.3)
+    assert not sim.ap.armed
+    assert sim.heartbeat().base_mode == 89
+
+
+def test_force_arm_skips_checks_and_disarm_in_flight_needs_force() -> None:
+    sim = Sim(make(position_estimate_s=5.0))
+    sim.run(1.5)
+    assert sim.command(R.MAV_CMD_COMPONENT_ARM_DISARM, 1, 21196) == R.MAV_RESULT_ACCEPTED
+    sim2 = Sim(make())
+    sim2.guided_armed_in_air(5.0)
+    assert sim2.command(R.MAV_CMD_COMPONENT_ARM_DISARM, 0) == R.MAV_RESULT_FAILED
+    assert sim2.ap.armed
+
+
+def test_set_mode_message_is_not_acknowledged_but_shows_in_heartbeat() -> None:
+    sim = Sim(make())
+    sim.run(1.5)
+    assert sim.send(R.MAVLink_set_mode_message(1, 1, Mode.GUIDED)) == []
+    assert sim.heartbeat().custom_mode == Mode.GUIDED and sim.heartbeat().base_mode == 89
+    assert sim.send(R.MAVLink_set_mode_message(7, 1, Mode.LAND)) == []  # another vehicle's
+    assert sim.heartbeat().custom_mode == Mode.GUIDED
+    assert sim.command(R.MAV_CMD_DO_SET_MODE, 1, 99) == R.MAV_RESULT_FAILED
+
+
+# ------------------------------------------------------------------------------------ takeoff
+def test_takeoff_refused_disarmed_and_outside_guided_and_when_flying() -> None:
+    sim = Sim(make())
+    sim.run(3.5)
+    sim.command(R.MAV_CMD_DO_SET_MODE, 1, Mode.GUIDED)
+    assert sim.command(R.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 10) == R.MAV_RESULT_FAILED  # disarmed
+    sim.command(R.MAV_CMD_DO_SET_MODE, 1, Mode.STABILIZE)
+    sim.command(R.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    assert sim.command(R.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 10) == R.MAV_RESULT_FAILED  # not GUIDED
+    sim.command(R.MAV_CMD_DO_SET_MODE, 1, Mode.GUIDED)
+    assert sim.command(R.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 10) == R.MAV_RESULT_ACCEPTED
+    start = sim.t
+    while sim.ap.copter.pos[2] < 9.5:
+        sim.run(sim.t + 0.1)
+    assert 4.0 < sim.t - start < 7.0  # 2.5 m/s climb with acceleration limits
+    assert sim.command(R.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 20) == R.MAV_RESULT_FAILED
+    sim.run(sim.t + 3)
+    assert abs(sim.ap.copter.pos[2] - 10) < 0.05
+    assert sim.heartbeat().system_status == R.MAV_STATE_ACTIVE
+
+
+# ---------------------------------------------------------------------------- guided targets
+def test_local_ned_position_target_reached_in_expected_time_and_held() -> None:
+    sim = Sim(make())
+    sim.guided_armed_in_air(10.0)
+    sim.send(local_target(20.0, 10.0, -10.0))  # 20 m north, 10 m east of home
+    start = sim.t
+    distance = math.hypot(20, 10)
+    while math.hypot(sim.ap.copter.pos[0] - 10, sim.ap.copter.pos[1] - 20) > 0.5:
+        sim.run(sim.t + 0.1)
+        assert sim.t - start < 60
+    elapsed = sim.t - start
+    # cruise at WP_SPD 1 m/s plus the acceleration phase, braking ends inside the radius
+    assert distance / 1.0 - 1 < elapsed < distance / 1.0 + 2
+    speeds = [math.hypot(m.vx, m.vy) / 100 for m in sim.of("GLOBAL_POSITION_INT", start)]
+    assert not speeds or max(speeds) <= 1.0 + 1e-6
+    sim.run(sim.t + 20)
+    e, n, u = sim.ap.copter.pos
+    assert math.hypot(e - 10, n - 20) < 0.05 and abs(u - 10) < 0.05
+
+
+def test_global_target_flies_to_the_mission_frame_point_and_is_echoed() -> None:
+    ap = make()
+    sim = Sim(ap)
+    sim.guided_armed_in_air(8.0)
+    sim.send(R.MAVLink_request_data_stream_message(1, 1, R.MAV_DATA_STREAM_ALL, 4, 1))
+    sim.send(global_target(25.0, 30.0, 12.0, ap))
+    sim.run(sim.t + 40)
+    state = ap.state()
+    assert math.hypot(state.east - 25.0, state.north - 30.0) < 0.05 and abs(state.up - 12) < 0.05
+    echo = sim.of("POSITION_TARGET_GLOBAL_INT")[-1]
+    assert echo.type_mask == 65016 and echo.coordinate_frame == R.MAV_FRAME_GLOBAL
+    e, n, u = to_local(CMAC, echo.lat_int * 1e-7, echo.lon_int * 1e-7, echo.alt)
+    assert math.hypot(float(e) - 25, float(n) - 30) < 0.05 and abs(float(u) - 12) < 0.05
+
+
+def test_targets_ignored_outside_guided_and_while_disarmed() -> None:
+    ap = make()
+    sim = Sim(ap)
+    sim.run(3.5)
+    sim.command(R.MAV_CMD_DO_SET_MODE, 1, Mode.GUIDED)
+    sim.send(local_target(10, 10, -10))  # disarmed: nothing happens
+    sim.run(10)
+    assert ap.copter.pos == [0.0, 0.0, 0.0]
+    sim.guided_armed_in_air(5.0)
+    assert sim.command(R.MAV_CMD_DO_SET_MODE, 1, Mode.BRAKE) == R.MAV_RESULT_ACCEPTED
+    assert sim.send(local_target(30, 30, -5)) == []
+    sim.run(sim.t + 10)
+    assert math.hypot(*ap.copter.pos[:2]) < 0.01 and ap.mode == Mode.BRAKE
+
+
+def test_velocity_target_expires_after_guid_timeout() -> None:
+    ap = make()
+    sim = Sim(ap)
+    sim.guided_armed_in_air(5.0)
+    sim.send(local_target(0, 0, 0, mask=3527, vx=1.0))  # 1 m/s north, once
+    start = sim.t
+    sim.run(start + 2.9)
+    assert ap.copter.vel[1] > 0.9
+    sim.run(start + 5.0)
+    assert abs(ap.copter.vel[1]) < 0.01
+    assert 2.0 < ap.copter.pos[1] < 3.5
+
+
+def test_do_change_speed_and_wp_spd_parameter_set_the_cruise_speed() -> None:
+    ap = make()
+    sim = Sim(ap)
+    sim.guided_armed_in_air(5.0)
+    assert sim.command(R.MAV_CMD_DO_CHANGE_SPEED, 1, 3.0) == R.MAV_RESULT_ACCEPTED
+    sim.send(local_target(100, 0, -5))
+    sim.run(sim.t + 8)
+    assert abs(ap.copter.vel[1] - 3.0) < 1e-6
+    out = sim.send(R.MAVLink_param_set_message(1, 1, b"WP_SPD", 0.5, R.MAV_PARAM_TYPE_REAL32))
+    assert out[0].get_type() == "PARAM_VALUE" and out[0].param_value == pytest.approx(0.5)
+    sim.run(sim.t + 5)
+    assert abs(ap.copter.vel[1] - 0.5) < 1e-6
+
+
+# --------------------------------------------------------------------------------- land / rtl
+def test_land_descends_at_both_rates_and_disarms_two_seconds_after_touchdown() -> None:
+    ap = make()
+    sim = Sim(ap)
+    sim.guided_armed_in_air(15.0)
+    assert sim.command(R.MAV_CMD_NAV_LAND) == R.MAV_RESULT_ACCEPTED
+    sim.run(sim.t + 2.0)
+    assert ap.copter.vel[2] == pytest.approx(-1.5, abs=1e-6)
+    while ap.copter.pos[2] > 5:
+        sim.run(sim.t + 0.1)
+    assert ap.copter.vel[2] == pytest.approx(-0.5, abs=1e-6)
+    while not ap.copter.landed:
+        sim.run(sim.t + 0.1)
+    touchdown = sim.t
+    assert ap.armed
+    while ap.armed:
+        sim.run(sim.t + 0.1)
+    assert 1.8 < sim.t - touchdown < 2.3
+    assert any("Disarming motors" in t for _, t in sim.texts())
+    assert sim.heartbeat().system_status == R.MAV_STATE_STANDBY
+
+
+def test_rtl_climbs_to_rtl_alt_returns_home_lands_and_disarms() -> None:
+    ap = make()
+    sim = Sim(ap)
+    sim.guided_armed_in_air(5.0)
+    sim.send(local_target(8, -6, -5))
+    sim.run(sim.t + 20)
+    assert sim.command(R.MAV_CMD_NAV_RETURN_TO_LAUNCH) == R.MAV_RESULT_ACCEPTED
+    assert ap.mode == Mode.RTL
+    top = 0.0
+    for _ in range(1200):
+        sim.run(sim.t + 0.1)
+        top = max(top, ap.copter.pos[2])
+        if not ap.armed:
+            break
+    assert not ap.armed and ap.copter.landed
+    assert top == pytest.approx(15.0, abs=0.1)  # RTL_ALT_M
+    assert math.hypot(*ap.copter.pos[:2]) < 0.3
+
+
+def test_sinking_without_rc_in_loiter() -> None:
+    ap = make()
+    sim = Sim(ap)
+    sim.guided_armed_in_air(5.0)
+    sim.command(R.MAV_CMD_DO_SET_MODE, 1, Mode.LOITER)
+    sim.run(sim.t + 5)
+    assert ap.copter.landed
+
+
+# ------------------------------------------------------------------------- params and mission
+def test_param_protocol() -> None:
+    sim = Sim(make(sysid=7))
+    sim.run(1.5)
+    out = sim.send(R.MAVLink_param_request_list_message(7, 1))
+    names = [m.param_id for m in out]
+    assert {
+        "MAV_SYSID",
+        "WP_SPD",
+        "WP_SPD_UP",
+        "WP_SPD_DN",
+        "RTL_ALT_M",
+        "DISARM_DELAY",
+        "GAS_RATE_HZ",
+    } <= set(names)
+    assert [m.param_index for m in out] == list(range(len(out)))
+    assert all(m.param_count == len(out) for m in out)
+    sysid = out[names.index("MAV_SYSID")]
+    assert sysid.param_value == 7 and sysid.param_type == R.MAV_PARAM_TYPE_INT16
+    read = sim.send(R.MAVLink_param_request_read_message(7, 1, b"WP_SPD", -1))
+    assert read[0].param_id == "WP_SPD" and read[0].param_value == pytest.approx(1.0)
+    by_index = sim.send(R.MAVLink_param_request_read_message(7, 1, b"", 0))
+    assert by_index[0].param_id == names[0]
+    err = sim.send(R.MAVLink_param_request_read_message(7, 1, b"ARMING_CHECK", -1))
+    assert err[0].get_type() == "PARAM_ERROR" and err[0].error == R.MAV_PARAM_ERROR_DOES_NOT_EXIST
+    bad = sim.send(R.MAVLink_param_set_message(7, 1, b"WP_SPD", -3.0, R.MAV_PARAM_TYPE_REAL32))
+    assert bad[0].get_type() == "PARAM_ERROR" and bad[1].param_value == pytest.approx(1.0)
+    ok = sim.send(R.MAVLink_param_set_message(7, 1, b"DISARM_DELAY", 4.4, R.MAV_PARAM_TYPE_INT8))
+    assert ok[0].param_value == 4.0
+    assert sim.send(R.MAVLink_param_request_list_message(3, 1)) == []  # addressed to another system
+
+
+def test_mission_list_is_empty_and_autopilot_version_on_request() -> None:
+    sim = Sim(make())
+    sim.run(1.5)
+    out = sim.send(R.MAVLink_mission_request_list_message(1, 1, 0))
+    assert [(m.get_type(), m.count, m.target_system) for m in out] == [("MISSION_COUNT", 0, 255)]
+    assert sim.command(R.MAV_CMD_REQUEST_MESSAGE, 148) == R.MAV_RESULT_ACCEPTED
+    version = sim.of("AUTOPILOT_VERSION")[-1]
+    assert version.capabilities == 0xFBEF and version.flight_sw_version >> 24 == 4
+    assert sim.command(R.MAV_CMD_REQUEST_MESSAGE, 242) == R.MAV_RESULT_FAILED  # home not yet set
+    sim.run(3.5)
+    assert sim.command(R.MAV_CMD_REQUEST_MESSAGE, 242) == R.MAV_RESULT_ACCEPTED
+    assert sim.command(R.MAV_CMD_DO_MOTOR_TEST, 1, 0, 0, 0) == R.MAV_RESULT_UNSUPPORTED
+    assert sim.command(R.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN, 1) == R.MAV_RESULT_UNSUPPORTED
+
+
+# -------------------------------------------------------------------------------------- streams
+def test_request_data_stream_starts_the_standard_streams_at_the_rate() -> None:
+    sim = Sim(make())
+    sim.run(4.0)
+    assert sim.send(R.MAVLink_request_data_stream_message(1, 1, R.MAV_DATA_STREAM_ALL, 4, 1)) == []
+    start = sim.t
+    sim.run(start + 10.0)
+    for kind in (
+        "SYS_STATUS",
+        "GPS_RAW_INT",
+        "GLOBAL_POSITION_INT",
+        "LOCAL_POSITION_NED",
+        "ATTITUDE",
+        "BATTERY_STATUS",
+        "SYSTEM_TIME",
+        "EKF_STATUS_REPORT",
+        "VFR_HUD",
+    ):
+        assert 39 <= len(sim.of(kind, start)) <= 41, kind
+    assert sim.of("POSITION_TARGET_GLOBAL_INT") == []  # not in GUIDED
+    sim.send(R.MAVLink_request_data_stream_message(1, 1, R.MAV_DATA_STREAM_ALL, 0, 0))
+    stop = sim.t + 0.01
+    sim.run(stop + 5)
+    assert sim.of("GLOBAL_POSITION_INT", stop) == []
+
+
+def test_set_message_interval_is_acknowledged_and_sets_the_rate_with_the_cap() -> None:
+    sim = Sim(make())
+    sim.run(4.0)
+    assert sim.command(R.MAV_CMD_SET_MESSAGE_INTERVAL, 33, 100_000) == R.MAV_RESULT_ACCEPTED
+    start = sim.t
+    sim.run(start + 10)
+    assert 99 <= len(sim.of("GLOBAL_POSITION_INT", start)) <= 101
+    assert sim.of("ATTITUDE") == []
+    assert sim.command(R.MAV_CMD_SET_MESSAGE_INTERVAL, 9999, 100_000) == R.MAV_RESULT_DENIED
+    capped = Sim(make(min_stream_interval_s=0.5))
+    capped.run(4.0)
+    capped.command(R.MAV_CMD_SET_MESSAGE_INTERVAL, 33, 100_000)
+    capped.run(14.0)
+    assert 19 <= len(capped.of("GLOBAL_POSITION_INT", 4.0)) <= 21
+    assert 7 <= len(capped.of("NAMED_VALUE_FLOAT", 10.0)) <= 9  # gas 4 Hz capped to 2 Hz
+
+
+# ------------------------------------------------------------------------------------------ gas
+def test_gas_matches_the_plume_at_the_true_position_on_the_position_clock() -> None:
+    ap = make()
+    sim = Sim(ap)
+    sim.guided_armed_in_air(5.0)
+    sim.command(R.MAV_CMD_SET_MESSAGE_INTERVAL, 33, 250_000)
+    sim.send(global_target(34.0, 25.5, 5.0, ap))
+    start = sim.t
+    sim.run(start + 30)
+    gas = {m.time_boot_ms: m.value for m in sim.of("NAMED_VALUE_FLOAT", start)}
+    joined = 0
+    for pos in sim.of("GLOBAL_POSITION_INT", start):
+        if pos.time_boot_ms in gas:
+            e, n, _ = to_local(CMAC, pos.lat * 1e-7, pos.lon * 1e-7, pos.alt / 1000)
+            expected = float(PLUME(np.array([float(e), float(n)])))
+            assert gas[pos.time_boot_ms] == pytest.approx(expected, rel=1e-2)  # positions are 1 cm
+            joined += 1
+    assert joined > 50
+    assert all(m.name == "GAS" for m in sim.of("NAMED_VALUE_FLOAT"))
+    assert max(gas.values()) > 0.1
+
+
+def test_first_order_lag_is_exact_and_the_gas_stream_lags() -> None:
+    assert first_order_lag(0.0, 1.0, 2.0, 2.0) == pytest.approx(1 - math.exp(-1))
+    assert first_order_lag(0.5, 1.0, 1.0, 0.0) == 1.0
+    two_halves = first_order_lag(first_order_lag(0.0, 1.0, 0.5, 2.0), 1.0, 0.5, 2.0)
+    assert two_halves == pytest.approx(first_order_lag(0.0, 1.0, 1.0, 2.0))
+    sensor = GasSensor(PLUME, SensorModel(), np.random.default_rng(0))
+    first = sensor.read(30.0, 25.5, 0.0, 3.0)
+    later = sensor.read(30.0, 25.5, 3.0, 3.0)
+    assert first == later  # starts settled; constant input stays constant
+    sensor2 = GasSensor(PLUME, SensorModel(), np.random.default_rng(0))
+    sensor2.read(0.0, 0.0, 0.0, 3.0)
+    step = sensor2.read(30.0, 25.5, 3.0, 3.0)
+    assert step == pytest.approx(first * (1 - math.exp(-1)), rel=1e-6)
+    with pytest.raises(ValueError, match="10 ASCII"):
+        GasConfig(name="WAY_TOO_LONG_NAME")
+
+
+def test_noisy_sensor_is_seeded() -> None:
+    model = SensorModel(kind="noisy", additive_noise=0.1)
+    a = [GasSensor(PLUME, model, np.random.default_rng(5)).read(30, 26, 0, 0) for _ in range(2)]
+    assert a[0] == a[1]
+    b = GasSensor(PLUME, model, np.random.default_rng(6)).read(30, 26, 0, 0)
+    assert b != a[0]
+
+
+# ---------------------------------------------------------------------------------- battery etc
+def test_battery_drains_and_forced_low_battery_triggers_rtl_failsafe() -> None:
+    ap = make(battery_fs_action=2)
+    sim = Sim(ap)
+    sim.guided_armed_in_air(5.0)
+    full = ap.copter.battery
+    sim.run(sim.t + 100)
+    assert ap.copter.battery < full
+    ap.force_low_battery()
+    sim.run(sim.t + 0.2)
+    assert ap.mode == Mode.RTL
+    assert sim.heartbeat().system_status == R.MAV_STATE_CRITICAL
+    assert any(
+        sev == R.MAV_SEVERITY_CRITICAL and text.startswith("Battery 1 is low") for sev, text in sim.texts()
+    )
+
+
+def test_gps_noise_is_seeded_and_off_by_default() -> None:
+    c = Copter(CopterConfig())
+    assert c.gps_offset(np.random.default_rng(0)) == (0.0, 0.0, 0.0)
+    noisy = Copter(CopterConfig(gps_noise_m=1.0))
+    assert noisy.gps_offset(np.random.default_rng(3)) == noisy.gps_offset(np.random.default_rng(3))
+    assert noisy.gps_offset(np.random.default_rng(3)) != (0.0, 0.0, 0.0)
+
+
+def test_home_frame_agrees_with_pymap3d_within_a_centimetre_at_500_m() -> None:
+    lat, lon, alt = (float(v) for v in to_geodetic(CMAC, 0.0, 0.0, 0.0))
+    frame = HomeFrame(lat, lon, alt)
+    glat, glon, galt = frame.to_geodetic(400.0, -300.0, 20.0)
+    e, n, _ = to_local(CMAC, glat, glon, galt)
+    assert math.hypot(float(e) - 400, float(n) + 300) < 0.01
+    assert frame.to_local(*frame.to_geodetic(12.0, 34.0, 5.0)) == pytest.approx((12.0, 34.0, 5.0))
+
+
+def test_unknown_config_is_rejected_clearly() -> None:
+    with pytest.raises(ValueError, match="system id"):
+        AutopilotConfig(sysid=0)
+    with pytest.raises(ValueError, match="max_speed"):
+        CopterConfig(max_speed=0)
