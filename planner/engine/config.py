@@ -8,7 +8,7 @@ from typing import Annotated, ClassVar, Literal
 from annotated_types import Ge, Gt, Le, Lt
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class SearchConfig:
     """What the engines need; every choice the paper leaves open is a field here.
 
@@ -28,8 +28,9 @@ class SearchConfig:
     """Cap on one Lévy step's length, metres; None keeps the paper's uncapped heavy tail."""
     discovery_rate: Annotated[float, Ge(0), Le(1)] = 0.25
     """P_a: chance per generation that a robot's nest is abandoned and rebuilt where it is."""
-    gas_threshold: Annotated[float, Ge(0)] = 0.0
-    """Readings at or above this count as gas: switches (5) to (7) and gates declarations."""
+    gas_threshold: Annotated[float, Ge(0)]
+    """Readings at or above this count as gas: switches (5) to (7) and gates declarations.
+    Required: it is in the sensor's units, which only the mission knows."""
     n_hat: Annotated[int, Ge(1)] = 5
     """N-hat: robots needed inside one b x b square to declare a territory."""
     territory_side: Annotated[float, Gt(0)] = 6.0
@@ -38,9 +39,22 @@ class SearchConfig:
     """K: territories are declared every K generations."""
     declare_requires_gas: bool = True
     """Declare only where the group's best reading is at or above ``gas_threshold``."""
-    territory_margin: Annotated[float, Ge(0)] = 3.0
+    settle_generations: Annotated[int, Ge(0)] = 0
+    """Declare only where the swarm's best has stayed within ``settle_distance`` for this many
+    generations (0: off, as in the paper): a best still climbing a plume is not yet a source."""
+    settle_distance: Annotated[float, Gt(0)] = 1.0
+    """How far the best may wander while it counts as settled, metres."""
+    territory_margin: Annotated[float, Ge(0)] = 0.0
     """Nests within this distance of a territory are not candidates for the best (8), metres."""
     expulsion_step: Annotated[float, Gt(0)] = 10.0
     """Step size of the large Lévy flight that chases robots out of territories, metres."""
     expulsion_retries: Annotated[int, Ge(1)] = 16
     """Flights tried per expelled robot before the deterministic fallback point is taken."""
+
+    def __post_init__(self) -> None:
+        if self.territory_margin >= self.territory_side / 2:
+            raise ValueError(
+                f"territory_margin ({self.territory_margin}) must be below half the territory side "
+                f"({self.territory_side / 2}): at or past it, groups at a territory's edge no longer "
+                "overlap it and are declared as new sources instead of merging"
+            )

@@ -39,6 +39,8 @@ class ImprovedCSA(ClassicalCSA):
         super().__init__(config, area, start, robot_ids, rng)
         self.territories: list[Territory] = []
         self.expelled = 0
+        self.best_history: list[tuple[float, float]] = []
+        """Positions of the best in T0 after each of the last ``settle_generations`` tells."""
         self._rebuild_geometry()
 
     @property
@@ -87,6 +89,26 @@ class ImprovedCSA(ClassicalCSA):
     def _after_tell(self) -> None:
         if self.generation > 0 and self.generation % self.config.declaration_period == 0:
             self._declare()
+        self._remember_best()
+
+    def _remember_best(self) -> None:
+        keep = self.config.settle_generations
+        if keep == 0:
+            return
+        best = self.best
+        point = (np.nan, np.nan) if best is None else (float(best[0][0]), float(best[0][1]))
+        self.best_history = [*self.best_history, point][-keep:]
+
+    def _settled(self, point: FloatArray) -> bool:
+        """Whether ``point`` is where the best has been for the last ``settle_generations``."""
+        keep = self.config.settle_generations
+        if keep == 0:
+            return True
+        if len(self.best_history) < keep:
+            return False
+        history = np.array(self.best_history, dtype=float)
+        distance = np.sqrt(((history - point) ** 2).sum(axis=1))
+        return bool((distance <= self.config.settle_distance).all())
 
     def _declare(self) -> None:
         """Algorithm 1's declaration step over the robots' current positions."""
@@ -102,6 +124,8 @@ class ImprovedCSA(ClassicalCSA):
             best = local[np.argmax(self.readings[local])]
             reading = float(self.readings[best])
             if cfg.declare_requires_gas and reading < cfg.gas_threshold:
+                continue
+            if not self._settled(self.positions[best]):
                 continue
             square = (float(self.positions[best, 0]), float(self.positions[best, 1]))
             new = Territory(squares=(square,), readings=(reading,), generation=self.generation)
@@ -123,6 +147,7 @@ class ImprovedCSA(ClassicalCSA):
         data = super().to_dict()
         data["territories"] = [t.to_dict() for t in self.territories]
         data["expelled"] = self.expelled
+        data["best_history"] = [list(p) for p in self.best_history]
         return data
 
     def _load(self, data: dict[str, Any]) -> None:
@@ -130,4 +155,5 @@ class ImprovedCSA(ClassicalCSA):
         self.territories = [Territory.from_dict(t) for t in data["territories"]]
         self._version += 1
         self.expelled = int(data["expelled"])
+        self.best_history = [(float(x), float(y)) for x, y in data["best_history"]]
         self._rebuild_geometry()

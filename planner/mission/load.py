@@ -24,7 +24,7 @@ def _key(loc: tuple) -> str:
             parts.append(f"[{item}]")
         elif not str(item).startswith(("function-", "tagged-union")):
             parts.append(("." if parts else "") + str(item))
-    return "".join(parts) or "(top level)"
+    return "".join(parts)
 
 
 def _describe(error: dict) -> str:
@@ -32,11 +32,11 @@ def _describe(error: dict) -> str:
     message = error["msg"].removeprefix("Value error, ")
     if error["type"] == "unexpected_keyword_argument":
         return f"{key}: unknown key"
-    if error["type"] == "missing_argument":
+    if error["type"].startswith("missing"):
         return f"{key}: required key is missing"
     got = error.get("input")
     shown = "" if isinstance(got, dict | list) or got is None else f" (got {got!r})"
-    return f"{key}: {message}{shown}"
+    return f"{key}: {message}{shown}" if key else f"{message}{shown}"
 
 
 def parse_mission(data: dict, source: str = "<mission>") -> Mission:

@@ -70,7 +70,7 @@ class Mission:
     site: Site
     area: Rect
     swarm: Swarm
-    algorithm: SearchConfig = field(default_factory=SearchConfig)
+    algorithm: SearchConfig
     stop: StopRules = field(default_factory=StopRules)
     simulation: Simulation | None = None
 

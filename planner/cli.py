@@ -1,0 +1,126 @@
+"""The ``planner`` command: simulate and check missions (run, replay and experiments come later)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from collections.abc import Sequence
+
+from planner import __version__
+from planner.mission import Mission, MissionError, load_mission
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports a bad argument in one line and exits 2 (no usage dump)."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be 0 or more, got {value}")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="planner",
+        description="Drone-swarm planner that locates gas sources with the improved cuckoo search.",
+    )
+    parser.add_argument("--version", action="version", version=f"planner {__version__}")
+    commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    simulate = commands.add_parser(
+        "simulate",
+        help="run Monte-Carlo trials of a mission in the in-process simulation",
+        description="Run trials of MISSION's [simulation] block with ideal straight-flying robots and "
+        "score each against the true sources (strict requirement, see docs/algorithm.md).",
+    )
+    simulate.add_argument("mission", help="mission file (TOML)")
+    simulate.add_argument("--trials", type=_positive_int, default=100, help="number of trials (100)")
+    simulate.add_argument("--seed", type=_seed, default=1, help="seed of trial 0's streams (1)")
+    simulate.add_argument(
+        "--algorithm", choices=["classical", "improved"], help="override the mission's algorithm"
+    )
+    simulate.add_argument(
+        "--jobs", type=_positive_int, default=os.cpu_count() or 1, help="worker processes (all cores)"
+    )
+    simulate.add_argument(
+        "--stop",
+        choices=["requirement", "mission"],
+        default="requirement",
+        help="stop each trial when the requirement is met (the paper's rule, default) or only by the "
+        "mission's own stop rules (budget, stall), scoring what it declared at the end",
+    )
+    simulate.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+    simulate.set_defaults(handler=_simulate)
+
+    check = commands.add_parser(
+        "check", help="validate a mission file without flying", description="Validate MISSION."
+    )
+    check.add_argument("mission", help="mission file (TOML)")
+    check.set_defaults(handler=_check)
+    return parser
+
+
+def _check(args: argparse.Namespace, mission: Mission) -> int:
+    sim = mission.simulation
+    sources = f", {len(sim.sources)} simulated sources" if sim else ""
+    print(
+        f"{args.mission}: ok: {mission.site.name!r}, {mission.swarm.robots} robots, "
+        f"{mission.algorithm.name} CSA{sources}"
+    )
+    return 0
+
+
+def _simulate(args: argparse.Namespace, mission: Mission) -> int:
+    from planner.experiments.montecarlo import run_trials, summarise, with_algorithm
+    from planner.report import print_summary, progress_bar
+
+    if mission.simulation is None:
+        print(f"{args.mission}: no [simulation] block: nothing to simulate", file=sys.stderr)
+        return 2
+    mission = with_algorithm(mission, args.algorithm)
+    with progress_bar(args.trials, f"{mission.algorithm.name} CSA", enabled=not args.json) as advance:
+        results = run_trials(mission, args.trials, args.seed, args.jobs, args.stop, advance)
+    summary = summarise(mission.algorithm.name, results)
+    if args.json:
+        print(json.dumps({"mission": args.mission, "seed": args.seed, **summary.to_dict()}))
+    else:
+        print_summary(args.mission, args.seed, summary)
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        mission = load_mission(args.mission)
+    except MissionError as exc:
+        print(f"planner {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        return args.handler(args, mission)
+    except KeyboardInterrupt:
+        print("planner: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,87 @@
+"""The ``planner`` command as a user runs it: a real subprocess, real mission files."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def planner(*args: str, cwd: Path = ROOT) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "planner.cli", *args], cwd=cwd, capture_output=True, text=True, timeout=120
+    )
+
+
+def test_simulate_json_has_the_names_scripts_rely_on():
+    run = planner(
+        "simulate", "missions/paper-4-sources.toml", "--trials", "8", "--seed", "2", "--json", "--jobs", "2"
+    )
+    assert run.returncode == 0, run.stderr
+    result = json.loads(run.stdout)
+    for key in (
+        "algorithm",
+        "trials",
+        "successes",
+        "success_rate",
+        "median_search_time_h",
+        "mean_localisation_error_m",
+    ):
+        assert key in result
+    assert result["trials"] == 8 and result["algorithm"] == "improved"
+    again = planner(
+        "simulate", "missions/paper-4-sources.toml", "--trials", "8", "--seed", "2", "--json", "--jobs", "1"
+    )
+    assert json.loads(again.stdout) == result
+
+
+def test_simulate_table_and_algorithm_override():
+    run = planner("simulate", "missions/paper-far-start.toml", "--trials", "3", "--algorithm", "classical")
+    assert run.returncode == 0, run.stderr
+    assert "classical CSA, 3 trials" in run.stdout and "success" in run.stdout
+
+
+def test_check_accepts_a_good_mission():
+    run = planner("check", "missions/paper-7-sources.toml")
+    assert run.returncode == 0 and "ok" in run.stdout
+
+
+@pytest.mark.parametrize(
+    "args, fragment",
+    [
+        (
+            ["simulate", "missions/paper-4-sources.toml", "--trials", "zero"],
+            "--trials: expected a whole number",
+        ),
+        (["simulate", "missions/paper-4-sources.toml", "--trials", "0"], "--trials: must be at least 1"),
+        (["simulate", "missions/paper-4-sources.toml", "--algorithm", "pso"], "--algorithm: invalid choice"),
+        (["simulate", "missions/nowhere.toml"], "no such mission file"),
+        (["simulate"], "required: mission"),
+        (["fly"], "invalid choice"),
+    ],
+)
+def test_bad_arguments_give_one_line_and_exit_2(args, fragment):
+    run = planner(*args)
+    assert run.returncode == 2
+    assert fragment in run.stderr
+    assert len(run.stderr.strip().splitlines()) == 1
+    assert "Traceback" not in run.stderr
+
+
+def test_bad_mission_file_gives_one_line_and_exit_2(tmp_path):
+    text = (ROOT / "missions" / "paper-4-sources.toml").read_text().replace("n_hat = 5", "n_hat = -1")
+    bad = tmp_path / "site.toml"
+    bad.write_text(text)
+    run = planner("check", str(bad))
+    assert run.returncode == 2
+    reason = "algorithm.n_hat: Input should be greater than or equal to 1 (got -1)"
+    assert run.stderr.strip() == f"planner check: error: {bad}: {reason}"
+
+
+def test_help_on_every_subcommand():
+    for command in ("simulate", "check"):
+        run = planner(command, "--help")
+        assert run.returncode == 0 and "usage: planner " + command in run.stdout
