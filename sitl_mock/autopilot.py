@@ -262,7 +262,9 @@ class Autopilot:
             return self._drain()
         handler = _HANDLERS.get(msg.get_type())
         out = handler(self, msg) if handler else []
-        return self._drain() + out
+        # the direct reply (COMMAND_ACK, PARAM_VALUE) first; texts and requested messages follow, as
+        # ArduPilot queues those for its next send slot
+        return out + self._drain()
 
     def tick(self, now_s: float) -> list[Message]:
         """Advance to ``now_s`` and return every periodic message that has come due."""

@@ -511,3 +511,19 @@ def test_unknown_config_is_rejected_clearly() -> None:
         AutopilotConfig(sysid=0)
     with pytest.raises(ValueError, match="max_speed"):
         CopterConfig(max_speed=0)
+
+
+def test_physics_does_not_depend_on_how_often_it_is_ticked() -> None:
+    """Wall-clock jitter changes only how the ticks fall; fixed physics steps give the same flight."""
+    runs = []
+    for pattern in ([0.05], [0.013, 0.31, 0.002, 0.7]):
+        ap = make()
+        sim = Sim(ap)
+        sim.guided_armed_in_air(5.0)
+        sim.send(local_target(7, 3, -6))
+        start, k = sim.t, 0
+        while sim.t < start + 12:
+            sim.run(min(start + 12, sim.t + pattern[k % len(pattern)]), step=1.0)
+            k += 1
+        runs.append(tuple(ap.copter.pos) + tuple(ap.copter.vel))
+    assert runs[0] == runs[1]

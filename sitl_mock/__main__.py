@@ -1,0 +1,115 @@
+"""``sitl-mock --mission MISSION.toml --count N``: run N mock copters until interrupted."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+import time
+from typing import NoReturn
+
+from planner.mission import MissionError, load_mission
+from sitl_mock.autopilot import AutopilotConfig
+from sitl_mock.dynamics import CopterConfig
+from sitl_mock.fleet import DEFAULT_CONNECT, FleetConfig, fleet_from_mission
+from sitl_mock.sensor import GasConfig
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line and exit status 2."""
+
+    def error(self, message: str) -> NoReturn:
+        print(f"sitl-mock: error: {message}", file=sys.stderr)
+        raise SystemExit(2)
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = _Parser(
+        prog="sitl-mock", description="MAVLink 2 mock ArduCopter swarm with a plume-backed gas sensor."
+    )
+    p.add_argument("--mission", required=True, help="mission TOML (site origin, area, launch, simulation)")
+    p.add_argument("--count", type=int, default=1, help="number of vehicles (default 1)")
+    p.add_argument("--speedup", type=float, default=1.0, help="simulated seconds per wall second (default 1)")
+    p.add_argument(
+        "--connect",
+        default=DEFAULT_CONNECT,
+        help=f"link template per vehicle i=0..N-1, udpout/udpin/tcpin (default {DEFAULT_CONNECT!r})",
+    )
+    p.add_argument("--sysid-base", type=int, default=1, help="system id of the first vehicle (default 1)")
+    p.add_argument("--seed", type=int, default=0, help="seed of every random draw (default 0)")
+    p.add_argument(
+        "--max-rate", type=float, default=10.0, help="wall-clock cap per periodic message in Hz, 0 = none"
+    )
+    p.add_argument(
+        "--position-delay", type=float, default=3.0, help="simulated s until arming is possible (default 3)"
+    )
+    p.add_argument("--gas-name", default="GAS", help="NAMED_VALUE_FLOAT name (default GAS)")
+    p.add_argument("--gas-rate", type=float, default=4.0, help="gas readings per simulated s (default 4)")
+    p.add_argument("--gas-lag", type=float, default=0.0, help="sensor time constant, simulated s (default 0)")
+    p.add_argument("--gps-noise", type=float, default=0.0, help="GPS position noise, m (default 0)")
+    p.add_argument("--home-spacing", type=float, default=3.0, help="metres between homes (default 3)")
+    p.add_argument("--duration", type=float, default=None, help="stop after this many wall seconds")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    try:
+        mission = load_mission(args.mission)
+        autopilot = AutopilotConfig(
+            boot_s=min(1.0, args.position_delay),
+            position_estimate_s=args.position_delay,
+            copter=CopterConfig(gps_noise_m=args.gps_noise),
+        )
+        config = FleetConfig(
+            speedup=args.speedup, max_wall_rate_hz=args.max_rate, seed=args.seed, autopilot=autopilot
+        )
+        gas = GasConfig(name=args.gas_name, rate_hz=args.gas_rate, lag_s=args.gas_lag)
+        fleet = fleet_from_mission(
+            mission,
+            args.count,
+            config,
+            connect=args.connect,
+            sysid_base=args.sysid_base,
+            home_spacing=args.home_spacing,
+            gas=gas,
+            gps_noise_m=args.gps_noise,
+        )
+    except (MissionError, ValueError) as exc:
+        print(f"sitl-mock: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"sitl-mock: error: cannot open a vehicle link: {exc}", file=sys.stderr)
+        return 2
+
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    fleet.start()
+    for sysid, v in fleet.vehicles.items():
+        h, (east, north) = v.spec.home, v.spec.home_enu
+        host, port = v.link.local_address
+        print(
+            f"vehicle {sysid}: {v.spec.link} (local {host}:{port}) "
+            f"home {h.latitude:.7f},{h.longitude:.7f} ({east:.1f} E, {north:.1f} N)",
+            flush=True,
+        )
+    print(
+        f"sitl-mock: {len(fleet.vehicles)} vehicle(s) at speed-up {args.speedup:g}; Ctrl-C stops", flush=True
+    )
+    deadline = None if args.duration is None else time.monotonic() + args.duration
+    while not stop.is_set() and fleet.running:
+        remaining = None if deadline is None else deadline - time.monotonic()
+        if remaining is not None and remaining <= 0:
+            break
+        stop.wait(0.2 if remaining is None else min(0.2, remaining))
+    fleet.stop()
+    if fleet.error is not None:
+        print(f"sitl-mock: error: the simulation loop failed: {fleet.error!r}", file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

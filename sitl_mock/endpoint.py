@@ -1,0 +1,330 @@
+"""The I/O side of one vehicle: its socket, MAVLink framing, fault injection, and the speed-up clock.
+
+Everything protocol-related lives in ``autopilot.py``; this module only moves bytes. All fault
+times are simulated seconds, like every other time a test or the planner sees from the mock.
+"""
+
+from __future__ import annotations
+
+import ast
+import heapq
+import re
+import selectors
+import socket
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+LinkKind = Literal["udpout", "udpin", "tcpin"]
+
+
+@dataclass(frozen=True)
+class LinkSpec:
+    """Where one vehicle's link goes: ``udpout:HOST:PORT``, ``udpin:HOST:PORT`` or ``tcpin:HOST:PORT``."""
+
+    kind: LinkKind
+    host: str
+    port: int
+
+    @classmethod
+    def parse(cls, text: str) -> LinkSpec:
+        parts = text.strip().split(":")
+        if len(parts) != 3 or parts[0] not in ("udpout", "udpin", "tcpin"):
+            raise ValueError(f"link {text!r}: expected udpout:HOST:PORT, udpin:HOST:PORT or tcpin:HOST:PORT")
+        kind, host, port_text = parts
+        try:
+            port = int(port_text)
+        except ValueError:
+            raise ValueError(f"link {text!r}: port {port_text!r} is not a number") from None
+        if not 0 <= port <= 65535 or (kind == "udpout" and port == 0):
+            raise ValueError(f"link {text!r}: port {port} is out of range")
+        return cls(kind, host or "127.0.0.1", port)  # type: ignore[arg-type]
+
+    def __str__(self) -> str:
+        return f"{self.kind}:{self.host}:{self.port}"
+
+
+_BRACES = re.compile(r"\{([^{}]*)\}")
+_ALLOWED_OPS = (ast.Add, ast.Sub, ast.Mult, ast.FloorDiv, ast.Mod)
+
+
+def _arith(node: ast.AST, i: int) -> int:
+    """Integer arithmetic over ``i`` and literals only: nothing else in a template is evaluated."""
+    if isinstance(node, ast.Expression):
+        return _arith(node.body, i)
+    if isinstance(node, ast.Constant) and type(node.value) is int:
+        return node.value
+    if isinstance(node, ast.Name) and node.id == "i":
+        return i
+    if isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.USub | ast.UAdd):
+        value = _arith(node.operand, i)
+        return -value if isinstance(node.op, ast.USub) else value
+    if isinstance(node, ast.BinOp) and isinstance(node.op, _ALLOWED_OPS):
+        left, right = _arith(node.left, i), _arith(node.right, i)
+        if isinstance(node.op, ast.Add):
+            return left + right
+        if isinstance(node.op, ast.Sub):
+            return left - right
+        if isinstance(node.op, ast.Mult):
+            return left * right
+        if right == 0:
+            raise ValueError("division by zero")
+        return left // right if isinstance(node.op, ast.FloorDiv) else left % right
+    raise ValueError("only integers, i, + - * // % and parentheses are allowed")
+
+
+def expand_template(template: str, i: int) -> str:
+    """``udpout:127.0.0.1:{14550+10*i}`` for vehicle ``i`` (0-based) -> ``udpout:127.0.0.1:14560``."""
+
+    def one(match: re.Match[str]) -> str:
+        expr = match.group(1)
+        try:
+            return str(_arith(ast.parse(expr, mode="eval"), i))
+        except (SyntaxError, ValueError) as exc:
+            raise ValueError(f"link template {template!r}: cannot evaluate {{{expr}}}: {exc}") from None
+
+    return _BRACES.sub(one, template)
+
+
+class SimClock:
+    """Simulated time = speed-up x wall time, slipping instead of jumping when the loop falls behind.
+
+    ``advance()`` returns the simulated time the world should reach now. When one loop iteration
+    would have to cover more than ``max_step_s`` of simulated time the clock is rebased so the
+    simulation slows down (as ArduPilot SITL does) rather than skipping ahead; ``slipped_s``
+    records how much simulated time was given up.
+    """
+
+    def __init__(
+        self, speedup: float, max_step_s: float = 1.0, wall: Callable[[], float] = time.monotonic
+    ) -> None:
+        if not speedup > 0:
+            raise ValueError(f"speed-up must be above 0, got {speedup}")
+        self.speedup = speedup
+        self.max_step_s = max_step_s
+        self._wall = wall
+        self._wall0 = wall()
+        self._sim0 = 0.0
+        self.now_s = 0.0
+        self.slipped_s = 0.0
+
+    def advance(self) -> float:
+        target = self._sim0 + (self._wall() - self._wall0) * self.speedup
+        if target - self.now_s > self.max_step_s:
+            self.slipped_s += target - self.now_s - self.max_step_s
+            target = self.now_s + self.max_step_s
+            self._sim0, self._wall0 = target, self._wall()
+        self.now_s = max(self.now_s, target)
+        return self.now_s
+
+    def wall_delay(self, sim_s: float) -> float:
+        return max(0.0, sim_s / self.speedup)
+
+
+@dataclass(frozen=True)
+class Faults:
+    """Link faults, all off by default; the draws come from the vehicle's own seeded generator."""
+
+    drop_in: float = 0.0
+    """Fraction of incoming messages lost."""
+    drop_out: float = 0.0
+    """Fraction of outgoing messages lost."""
+    delay_s: float = 0.0
+    """Extra latency each way, simulated seconds."""
+    duplicate: float = 0.0
+    """Fraction of outgoing messages sent twice."""
+
+    def __post_init__(self) -> None:
+        for name in ("drop_in", "drop_out", "duplicate"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"fault {name} must be a fraction in [0, 1], got {getattr(self, name)}")
+        if self.delay_s < 0:
+            raise ValueError(f"fault delay_s must be at least 0, got {self.delay_s}")
+
+
+@dataclass
+class LinkStats:
+    sent: int = 0
+    received: int = 0
+    dropped_out: int = 0
+    dropped_in: int = 0
+    duplicated: int = 0
+    bad: int = 0
+
+
+class Link:
+    """One vehicle's socket and MAVLink 2 framing, with the fault hooks between them and the wire."""
+
+    def __init__(
+        self,
+        spec: LinkSpec,
+        sysid: int,
+        compid: int,
+        rng: np.random.Generator,
+        selector: selectors.BaseSelector | None = None,
+    ) -> None:
+        self.spec = spec
+        self.sysid = sysid
+        self.selector = selector
+        self.rng = rng
+        self.faults = Faults()
+        self.cut_until = -1.0
+        self.stats = LinkStats()
+        self._encoder = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        self._parser = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        self._parser.robust_parsing = True
+        self._delayed: list[tuple[float, int, str, object]] = []
+        self._seq = 0
+        self._peer: tuple[str, int] | None = None
+        self._client: socket.socket | None = None
+        self._listener: socket.socket | None = None
+        self.sock: socket.socket
+        if spec.kind == "tcpin":
+            self._listener = socket.create_server((spec.host, spec.port), reuse_port=False)
+            self._listener.setblocking(False)
+            self.sock = self._listener
+        else:
+            self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            if spec.kind == "udpin":
+                self.sock.bind((spec.host, spec.port))
+            else:
+                self.sock.bind(("0.0.0.0", 0))
+                self._peer = (spec.host, spec.port)
+            self.sock.setblocking(False)
+        if selector is not None:
+            selector.register(self.sock, selectors.EVENT_READ, self)
+
+    @property
+    def local_address(self) -> tuple[str, int]:
+        return self.sock.getsockname()[:2]
+
+    def sockets(self) -> list[socket.socket]:
+        return [s for s in (self.sock, self._client) if s is not None]
+
+    def close(self) -> None:
+        self._drop_client()
+        if self.selector is not None:
+            self.selector.unregister(self.sock)
+        self.sock.close()
+
+    # -------------------------------------------------------------------------------- outgoing
+    def send(self, msgs: list[mavlink2.MAVLink_message], now_s: float) -> None:
+        f = self.faults
+        enc = self._encoder
+        for msg in msgs:
+            data = msg.pack(enc)
+            enc.seq = (enc.seq + 1) % 256  # pack() alone never advances it; MAVLink.send() would
+            if f.drop_out and self.rng.random() < f.drop_out:
+                self.stats.dropped_out += 1
+                continue
+            copies = 2 if f.duplicate and self.rng.random() < f.duplicate else 1
+            self.stats.duplicated += copies - 1
+            for _ in range(copies):
+                if f.delay_s > 0:
+                    self._queue(now_s + f.delay_s, "out", data)
+                else:
+                    self._write(data, now_s)
+
+    def _write(self, data: bytes, now_s: float) -> None:
+        if now_s < self.cut_until:
+            self.stats.dropped_out += 1
+            return
+        try:
+            if self.spec.kind == "tcpin":
+                if self._client is not None:
+                    self._client.sendall(data)
+            elif self._peer is not None:
+                self.sock.sendto(data, self._peer)
+            else:
+                return
+            self.stats.sent += 1
+        except BlockingIOError:
+            self.stats.dropped_out += 1  # the receiver is not keeping up: like a full radio buffer
+        except OSError:
+            if self._client is not None and self.spec.kind == "tcpin":
+                self._drop_client()
+            # udpout to a port nobody listens on yet: ICMP refused, like any UDP sender
+
+    def _queue(self, due: float, direction: str, item: object) -> None:
+        self._seq += 1
+        heapq.heappush(self._delayed, (due, self._seq, direction, item))
+
+    def release(self, now_s: float) -> list[mavlink2.MAVLink_message]:
+        """Send delayed outgoing bytes that are due; return delayed incoming messages that are due."""
+        incoming: list[mavlink2.MAVLink_message] = []
+        while self._delayed and self._delayed[0][0] <= now_s:
+            _, _, direction, item = heapq.heappop(self._delayed)
+            if direction == "out":
+                self._write(item, now_s)  # type: ignore[arg-type]
+            elif now_s >= self.cut_until:
+                incoming.append(item)  # type: ignore[arg-type]
+        return incoming
+
+    # -------------------------------------------------------------------------------- incoming
+    def receive(self, ready: socket.socket, now_s: float) -> list[mavlink2.MAVLink_message]:
+        """Read whatever ``ready`` has; return the messages to hand to the autopilot now."""
+        chunks = self._read(ready)
+        out: list[mavlink2.MAVLink_message] = []
+        f = self.faults
+        for chunk in chunks:
+            msgs = self._parser.parse_buffer(chunk) or []
+            for msg in msgs:
+                if msg.get_type() == "BAD_DATA":
+                    self.stats.bad += 1
+                    continue
+                if now_s < self.cut_until or (f.drop_in and self.rng.random() < f.drop_in):
+                    self.stats.dropped_in += 1
+                    continue
+                self.stats.received += 1
+                if f.delay_s > 0:
+                    self._queue(now_s + f.delay_s, "in", msg)
+                else:
+                    out.append(msg)
+        return out
+
+    def _read(self, ready: socket.socket) -> list[bytes]:
+        chunks: list[bytes] = []
+        if ready is self._listener:
+            try:
+                client, _ = self._listener.accept()
+            except BlockingIOError:
+                return chunks
+            client.setblocking(False)
+            client.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            self._drop_client()  # one ground station at a time, the newest wins
+            self._client = client
+            if self.selector is not None:
+                self.selector.register(client, selectors.EVENT_READ, self)
+            self._parser = mavlink2.MAVLink(None)
+            self._parser.robust_parsing = True
+            return chunks
+        while True:
+            try:
+                if ready is self._client:
+                    data = ready.recv(65536)
+                    if not data:
+                        self._drop_client()
+                        break
+                else:
+                    data, addr = ready.recvfrom(65536)
+                    if self.spec.kind == "udpin":
+                        self._peer = addr
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                if ready is self._client:
+                    self._drop_client()
+                break
+            chunks.append(data)
+        return chunks
+
+    def _drop_client(self) -> None:
+        if self._client is not None:
+            if self.selector is not None:
+                self.selector.unregister(self._client)
+            self._client.close()
+            self._client = None
