@@ -135,6 +135,16 @@ def test_summary_wilson_interval():
     assert low == pytest.approx(0.8883, abs=1e-3) and high == pytest.approx(0.9785, abs=1e-3)
 
 
+@pytest.mark.parametrize("k, n", [(0, 10), (3, 10), (95, 100), (100, 100), (37, 41)])
+def test_wilson_interval_matches_scipy(k, n):
+    from scipy.stats import binomtest
+
+    from planner.experiments.montecarlo import wilson_interval
+
+    ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+    assert wilson_interval(k, n) == pytest.approx((ci.low, ci.high), abs=1e-12)
+
+
 def _result(success):
     from planner.experiments.montecarlo import TrialResult
 

@@ -87,10 +87,7 @@ def test_expulsion_terminates_inside_the_area_and_outside_every_territory(
     centres, targets, seed, retries, step
 ):
     targets = np.array(targets, dtype=float)
-    fallback = free_fallback_points(AREA, centres, 6.0)
-    moved, expelled = expel(
-        targets, centres, 6.0, AREA, np.random.default_rng(seed), step, retries, 1.5, fallback
-    )
+    moved, expelled = expel(targets, centres, 6.0, AREA, np.random.default_rng(seed), step, retries, 1.5)
     assert AREA.contains(moved).all()
     assert not in_squares(moved, centres, 3.0).any()
     np.testing.assert_array_equal(moved[~expelled], targets[~expelled])
@@ -100,8 +97,7 @@ def test_expulsion_terminates_inside_the_area_and_outside_every_territory(
 def test_fallback_is_used_when_every_flight_lands_inside():
     centres = np.array([[25.0, 25.0]])
     targets = np.array([[25.0, 25.0]])
-    fallback = free_fallback_points(AREA, centres, 6.0)
-    moved, _ = expel(targets, centres, 6.0, AREA, np.random.default_rng(0), 1e-6, 1, 1.5, fallback)
+    moved, _ = expel(targets, centres, 6.0, AREA, np.random.default_rng(0), 1e-6, 1, 1.5)
     assert not in_squares(moved, centres, 3.0).any()
     assert np.abs(moved - 25.0).max() == pytest.approx(3.0, abs=1e-3)  # the nearest free point
 
@@ -112,4 +108,13 @@ def test_fully_covered_area_is_reported():
     fallback = free_fallback_points(small, centres, 6.0)
     assert len(fallback) == 0
     with pytest.raises(AreaExhausted):
-        expel(np.array([[2.0, 2.0]]), centres, 6.0, small, np.random.default_rng(0), 1e-6, 2, 1.5, fallback)
+        expel(np.array([[2.0, 2.0]]), centres, 6.0, small, np.random.default_rng(0), 1e-6, 2, 1.5)
+
+
+def test_union_area_is_exact():
+    from planner.engine.geometry import union_area
+
+    # two 6 x 6 squares overlapping in a 2 x 6 strip, one half outside the area
+    centres = np.array([[10.0, 10.0], [14.0, 10.0], [0.0, 25.0]])
+    assert union_area(centres, 3.0, AREA) == pytest.approx(36 + 36 - 12 + 18)
+    assert union_area(np.empty((0, 2)), 3.0, AREA) == 0.0

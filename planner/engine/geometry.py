@@ -86,8 +86,43 @@ def chebyshev_distance(points: FloatArray, centres: FloatArray) -> FloatArray:
     return offset.max(axis=-1)
 
 
+def within_squares(points: FloatArray, centres: FloatArray, half_side: float) -> NDArray[np.bool_]:
+    """(P, S): whether point p lies in the closed square of the given half side around centre s."""
+    near_x = np.abs(points[:, 0, None] - centres[None, :, 0]) <= half_side
+    near_y = np.abs(points[:, 1, None] - centres[None, :, 1]) <= half_side
+    return near_x & near_y
+
+
 def in_squares(points: FloatArray, centres: FloatArray, half_side: float) -> NDArray[np.bool_]:
     """Whether each point lies in any closed square of the given half side around a centre."""
     if len(centres) == 0:
         return np.zeros(len(points), dtype=bool)
-    return (chebyshev_distance(points, centres) <= half_side).any(axis=1)
+    return within_squares(points, centres, half_side).any(axis=1)
+
+
+def union_area(centres: FloatArray, half_side: float, bounds: Rect) -> float:
+    """Exact area of the union of squares inside ``bounds`` (coordinate compression)."""
+    if len(centres) == 0:
+        return 0.0
+    xs = np.unique(
+        np.clip(
+            np.concatenate(
+                [centres[:, 0] - half_side, centres[:, 0] + half_side, [bounds.x_min, bounds.x_max]]
+            ),
+            bounds.x_min,
+            bounds.x_max,
+        )
+    )
+    ys = np.unique(
+        np.clip(
+            np.concatenate(
+                [centres[:, 1] - half_side, centres[:, 1] + half_side, [bounds.y_min, bounds.y_max]]
+            ),
+            bounds.y_min,
+            bounds.y_max,
+        )
+    )
+    cx, cy = np.meshgrid((xs[:-1] + xs[1:]) / 2, (ys[:-1] + ys[1:]) / 2)
+    inside = in_squares(np.column_stack([cx.ravel(), cy.ravel()]), centres, half_side)
+    cell = np.outer(np.diff(ys), np.diff(xs)).ravel()
+    return float(cell[inside].sum())

@@ -10,12 +10,11 @@ from numpy.typing import NDArray
 
 from planner.engine.config import SearchConfig
 from planner.engine.cuckoo import ClassicalCSA
-from planner.engine.geometry import FloatArray, Rect, in_squares
+from planner.engine.geometry import FloatArray, Rect, in_squares, union_area
 from planner.engine.territory import (
     Territory,
     expel,
     find_groups,
-    free_fallback_points,
     merge_territory,
 )
 
@@ -54,12 +53,9 @@ class ImprovedCSA(ClassicalCSA):
     def in_territory(self, points: FloatArray) -> NDArray[np.bool_]:
         return in_squares(np.asarray(points, dtype=float).reshape(-1, 2), self._centres, self._half)
 
-    def territory_fraction(self, resolution: float = 0.25) -> float:
-        """Share of the search area covered by territories, on a grid of the given spacing."""
-        if not self.territories:
-            return 0.0
-        grid = self.area.grid(resolution)
-        return float(self.in_territory(grid).mean())
+    def territory_fraction(self) -> float:
+        """Share of the search area covered by territories (exact)."""
+        return union_area(self._centres, self._half, self.area) / self.area.area
 
     # -- hooks into the classical search -----------------------------------------------------
 
@@ -81,7 +77,6 @@ class ImprovedCSA(ClassicalCSA):
             cfg.expulsion_step,
             cfg.expulsion_retries,
             cfg.beta,
-            self._fallback,
         )
         self.expelled += int(expelled.sum())
         return moved
@@ -139,7 +134,6 @@ class ImprovedCSA(ClassicalCSA):
         self._half = self.config.territory_side / 2
         squares = [s for t in self.territories for s in t.squares]
         self._centres = np.array(squares, dtype=float).reshape(-1, 2)
-        self._fallback = free_fallback_points(self.area, self._centres, self.config.territory_side)
 
     # -- serialisation -----------------------------------------------------------------------
 

@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from planner.engine.geometry import FloatArray, Rect, chebyshev_distance, in_squares
+from planner.engine.geometry import FloatArray, Rect, chebyshev_distance, in_squares, within_squares
 from planner.engine.levy import levy_steps
 
 
@@ -65,14 +65,16 @@ def find_groups(
     """
     if len(positions) < n_hat:
         return []
-    near = chebyshev_distance(positions, positions) <= side / 2
+    near = within_squares(positions, positions, side / 2)
+    candidates = np.flatnonzero(near.sum(axis=1) >= n_hat)
     free = np.ones(len(positions), dtype=bool)
     groups: list[NDArray[np.intp]] = []
-    for centre in np.argsort(-readings, kind="stable"):
+    for centre in candidates[np.argsort(-readings[candidates], kind="stable")]:
         if not free[centre]:
             continue
-        members = np.flatnonzero(near[centre] & free)
-        if len(members) >= n_hat:
+        row = near[centre] & free
+        if row.sum() >= n_hat:
+            members = np.flatnonzero(row)
             groups.append(members)
             free[members] = False
     return groups
@@ -121,7 +123,6 @@ def expel(
     step: float,
     retries: int,
     beta: float,
-    fallback: FloatArray,
 ) -> tuple[FloatArray, NDArray[np.bool_]]:
     """Move every target that lies in a territory out of it by a large-step Lévy flight.
 
@@ -143,6 +144,7 @@ def expel(
     chosen = candidates[first, np.arange(len(fallen))]
     stuck = ~free.any(axis=0)
     if stuck.any():
+        fallback = free_fallback_points(area, centres, side)
         if len(fallback) == 0:
             raise AreaExhausted("territories cover the whole search area")
         nearest = np.linalg.norm(fallen[stuck, None, :] - fallback[None, :, :], axis=-1).argmin(axis=1)

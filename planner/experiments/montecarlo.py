@@ -15,7 +15,6 @@ from statistics import median
 from typing import Literal
 
 import numpy as np
-from scipy.stats import binomtest
 
 from planner.engine import ClassicalCSA, make_engine
 from planner.fleets.sim import SimFleet
@@ -179,6 +178,18 @@ class Summary:
         return dataclasses.asdict(self)
 
 
+def wilson_interval(successes: int, trials: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    """The 95% Wilson score interval of a binomial proportion.
+
+    Five lines instead of scipy.stats.binomtest, whose import alone costs half a second at every
+    command start; tests check it against scipy.
+    """
+    p = successes / trials
+    centre = (p + z * z / (2 * trials)) / (1 + z * z / trials)
+    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / (1 + z * z / trials)
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
 def _quantiles(values: list[float]) -> Iterator[float]:
     return (float(q) for q in np.quantile(values, [0.25, 0.75]))
 
@@ -187,7 +198,7 @@ def summarise(algorithm: str, results: list[TrialResult]) -> Summary:
     """Success with a 95% Wilson interval; search time over the successful trials."""
     n = len(results)
     k = sum(r.success for r in results)
-    ci = binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
+    low, high = wilson_interval(k, n)
     times = [r.search_time_h for r in results if r.success]
     errors = [e for r in results for e in r.localisation_errors_m]
     return Summary(
@@ -195,7 +206,7 @@ def summarise(algorithm: str, results: list[TrialResult]) -> Summary:
         trials=n,
         successes=k,
         success_rate=k / n,
-        success_rate_ci95=(float(ci.low), float(ci.high)),
+        success_rate_ci95=(low, high),
         median_search_time_h=median(times) if times else None,
         search_time_quartiles_h=tuple(_quantiles(times)) if times else None,  # type: ignore[arg-type]
         mean_localisation_error_m=float(np.mean(errors)) if errors else None,

@@ -1,0 +1,74 @@
+"""Trials per second of the in-process simulation on paper-4-sources (issue 2's target: 100 in < 1 s).
+
+    python benchmarks/simulate_speed.py [--repeats 7]
+
+Times ``run_trials`` (100 trials, improved CSA) in this process, with 1 process and with 2, several
+times each, and prints the medians and their ratio; the machine is shared, so medians, not minima.
+Also times the whole ``planner simulate`` command once per repeat (interpreter start-up included).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from planner.experiments.montecarlo import run_trials
+from planner.mission import load_mission
+
+MISSION = Path(__file__).resolve().parent.parent / "missions" / "paper-4-sources.toml"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--trials", type=int, default=100)
+    args = parser.parse_args()
+    mission = load_mission(MISSION)
+    run_trials(mission, 4, seed=0, jobs=1)  # warm caches and imports
+    walls: dict[int, list[float]] = {1: [], 2: []}
+    command: list[float] = []
+    for r in range(args.repeats):
+        for jobs in (1, 2):
+            t = time.perf_counter()
+            run_trials(mission, args.trials, seed=r, jobs=jobs)
+            walls[jobs].append(time.perf_counter() - t)
+        t = time.perf_counter()
+        subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "planner.cli",
+                "simulate",
+                str(MISSION),
+                "--trials",
+                str(args.trials),
+                "--seed",
+                str(r),
+                "--json",
+                "--jobs",
+                "2",
+            ],
+            check=True,
+            capture_output=True,
+        )
+        command.append(time.perf_counter() - t)
+    for jobs, values in walls.items():
+        m = statistics.median(values)
+        print(
+            f"{args.trials} trials, {jobs} process(es): median {m:.3f} s = {args.trials / m:.0f} trials/s "
+            f"(min {min(values):.3f}, max {max(values):.3f}, {args.repeats} repeats)"
+        )
+    ratio = statistics.median(walls[1]) / statistics.median(walls[2])
+    print(f"speed-up of 2 processes over 1: {ratio:.2f}x")
+    print(
+        f"whole 'planner simulate --trials {args.trials} --jobs 2' command: "
+        f"median {statistics.median(command):.3f} s"
+    )
+
+
+if __name__ == "__main__":
+    main()
