@@ -199,7 +199,7 @@ class Autopilot:
             49: self._gps_global_origin,
             245: self._extended_sys_state,
         }
-        self._streamable = {1, 2, 24, 30, 32, 33, 74, 87, 147, 193, 245, GAS_MSG_ID}
+        self._streamable = {1, 2, 24, 30, 32, 33, 49, 74, 87, 147, 148, 193, 242, 245, GAS_MSG_ID}
 
     # ----------------------------------------------------------------------------------- params
     def _make_params(self) -> dict[str, Param]:
@@ -855,7 +855,10 @@ class Autopilot:
     def _sys_status(self) -> Message:
         c = self.copter
         sensors = 0x0160_FC2F  # gyro, accel, mag, baro, GPS, AHRS, motors, battery, ...
-        health = sensors if self._ekf_ready else sensors & ~mavlink2.MAV_SYS_STATUS_SENSOR_GPS
+        # like ArduPilot, the fence reports healthy (no breach) even though it is not present
+        health = sensors | mavlink2.MAV_SYS_STATUS_GEOFENCE
+        if not self._ekf_ready:
+            health &= ~mavlink2.MAV_SYS_STATUS_SENSOR_GPS
         return mavlink2.MAVLink_sys_status_message(
             sensors,
             sensors,
