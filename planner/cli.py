@@ -6,7 +6,7 @@ import argparse
 import json
 import os
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from planner import __version__
 from planner.mission import Mission, MissionError, load_mission
@@ -19,24 +19,17 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
-    return value
+def _int_at_least(minimum: int) -> Callable[[str], int]:
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"must be at least {minimum}, got {value}")
+        return value
 
-
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be 0 or more, got {value}")
-    return value
+    return parse
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -54,13 +47,13 @@ def build_parser() -> argparse.ArgumentParser:
         "score each against the true sources (strict requirement, see docs/algorithm.md).",
     )
     simulate.add_argument("mission", help="mission file (TOML)")
-    simulate.add_argument("--trials", type=_positive_int, default=100, help="number of trials (100)")
-    simulate.add_argument("--seed", type=_seed, default=1, help="seed of trial 0's streams (1)")
+    simulate.add_argument("--trials", type=_int_at_least(1), default=100, help="number of trials (100)")
+    simulate.add_argument("--seed", type=_int_at_least(0), default=1, help="seed of trial 0's streams (1)")
     simulate.add_argument(
         "--algorithm", choices=["classical", "improved"], help="override the mission's algorithm"
     )
     simulate.add_argument(
-        "--jobs", type=_positive_int, default=os.cpu_count() or 1, help="worker processes (all cores)"
+        "--jobs", type=_int_at_least(1), default=os.cpu_count() or 1, help="worker processes (all cores)"
     )
     simulate.add_argument(
         "--stop",

@@ -64,6 +64,10 @@ class ClassicalCSA:
         self._best_cache: tuple[int, int | None] | None = None
         self._version = 0
         """Bumped whenever nests or territories change, so derived values can be cached."""
+        self._init_extension()
+
+    def _init_extension(self) -> None:
+        """State a subclass adds (the improved CSA's territories)."""
 
     # -- the ask/tell interface ------------------------------------------------------------
 

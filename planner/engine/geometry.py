@@ -104,25 +104,16 @@ def union_area(centres: FloatArray, half_side: float, bounds: Rect) -> float:
     """Exact area of the union of squares inside ``bounds`` (coordinate compression)."""
     if len(centres) == 0:
         return 0.0
-    xs = np.unique(
-        np.clip(
-            np.concatenate(
-                [centres[:, 0] - half_side, centres[:, 0] + half_side, [bounds.x_min, bounds.x_max]]
-            ),
-            bounds.x_min,
-            bounds.x_max,
-        )
-    )
-    ys = np.unique(
-        np.clip(
-            np.concatenate(
-                [centres[:, 1] - half_side, centres[:, 1] + half_side, [bounds.y_min, bounds.y_max]]
-            ),
-            bounds.y_min,
-            bounds.y_max,
-        )
-    )
+    xs = _edges(centres[:, 0], half_side, bounds.x_min, bounds.x_max)
+    ys = _edges(centres[:, 1], half_side, bounds.y_min, bounds.y_max)
     cx, cy = np.meshgrid((xs[:-1] + xs[1:]) / 2, (ys[:-1] + ys[1:]) / 2)
     inside = in_squares(np.column_stack([cx.ravel(), cy.ravel()]), centres, half_side)
     cell = np.outer(np.diff(ys), np.diff(xs)).ravel()
     return float(cell[inside].sum())
+
+
+def _edges(centres: FloatArray, half_side: float, low: float, high: float) -> FloatArray:
+    """Sorted square edges along one axis, clipped to [low, high], the bounds included."""
+    return np.unique(
+        np.clip(np.concatenate([centres - half_side, centres + half_side, [low, high]]), low, high)
+    )

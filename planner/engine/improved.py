@@ -2,15 +2,13 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from planner.engine.config import SearchConfig
 from planner.engine.cuckoo import ClassicalCSA
-from planner.engine.geometry import FloatArray, Rect, in_squares, union_area
+from planner.engine.geometry import FloatArray, in_squares, union_area
 from planner.engine.territory import (
     Territory,
     expel,
@@ -27,15 +25,7 @@ class ImprovedCSA(ClassicalCSA):
     overlap (10); targets that fall inside a territory are chased out by a large Lévy flight.
     """
 
-    def __init__(
-        self,
-        config: SearchConfig,
-        area: Rect,
-        start: Rect,
-        robot_ids: Sequence[int],
-        rng: np.random.Generator,
-    ) -> None:
-        super().__init__(config, area, start, robot_ids, rng)
+    def _init_extension(self) -> None:
         self.territories: list[Territory] = []
         self.expelled = 0
         self.best_history: list[tuple[float, float]] = []
