@@ -67,6 +67,9 @@ class AutopilotConfig:
     """Fixed physics step, simulated seconds."""
     min_stream_interval_s: float = 0.0
     """Floor on every periodic message's interval, simulated seconds: the endpoint's wall-rate cap."""
+    stream_phase: float = 0.0
+    """Where in each interval this vehicle's periodic messages fall, a fraction in [0, 1): a fleet
+    spreads its vehicles so they do not all send in the same loop iteration."""
     timesync_period_s: float = 10.0
     copter: CopterConfig = field(default_factory=CopterConfig)
     gas: GasConfig = field(default_factory=GasConfig)
@@ -87,6 +90,8 @@ class AutopilotConfig:
             raise ValueError(f"physics step must be in (0, 1] s, got {self.physics_dt}")
         if self.boot_s < 0 or self.position_estimate_s < self.boot_s:
             raise ValueError("need 0 <= boot_s <= position_estimate_s")
+        if not 0.0 <= self.stream_phase < 1.0:
+            raise ValueError(f"stream phase must be in [0, 1), got {self.stream_phase}")
         if self.battery_fs_action not in (0, 1, 2):
             raise ValueError(f"battery failsafe action must be 0, 1 or 2, got {self.battery_fs_action}")
 
@@ -183,6 +188,8 @@ class Autopilot:
         self._next_heartbeat = 0.0
         self._next_timesync = config.timesync_period_s
         self._next_gas = 0.0
+        self._next_event = 0.0
+        """Earliest due time of any periodic message; 0 forces a full check on the next tick."""
         self._builders: dict[int, Callable[[], Message | None]] = {
             1: self._sys_status,
             2: self._system_time,
@@ -243,13 +250,14 @@ class Autopilot:
         """Parameters that change behaviour take effect at once."""
         v = self.params[name].value
         if name == "WP_SPD":
-            self.copter.speed = v
+            self.copter.set_speeds(horizontal=v)
         elif name == "WP_SPD_UP":
-            self.copter.speed_up = v
+            self.copter.set_speeds(up=v)
         elif name == "WP_SPD_DN":
-            self.copter.speed_dn = v
+            self.copter.set_speeds(down=v)
         elif name == "GAS_RATE_HZ":
             self._next_gas = 0.0
+            self._next_event = 0.0
 
     # ------------------------------------------------------------------------------- interface
     def handle(self, msg: Message, now_s: float) -> list[Message]:
@@ -270,25 +278,37 @@ class Autopilot:
         """Advance to ``now_s`` and return every periodic message that has come due."""
         self._advance(now_s)
         now = self.time_s
+        if now < self._next_event - 1e-6 and not self._outbox:
+            return []  # the common case in a big fleet: nothing due on this step
         out = self._drain()
-        floor = self.config.min_stream_interval_s
+        phase = self.config.stream_phase
         if now >= self._next_heartbeat - 1e-6:
             out.append(self._heartbeat())
-            self._next_heartbeat = _next(self._next_heartbeat, max(1.0, floor), now)
+            self._next_heartbeat = _next(self._capped(1.0), phase, now)
         if now >= self._next_timesync - 1e-6:
             out.append(mavlink2.MAVLink_timesync_message(0, int(now * 1e9)))
-            self._next_timesync = _next(self._next_timesync, max(self.config.timesync_period_s, floor), now)
+            self._next_timesync = _next(self._capped(self.config.timesync_period_s), phase, now)
         for msg_id, due in self._due.items():
             if now >= due - 1e-6:
                 m = self._builders[msg_id]()
                 if m is not None:
                     out.append(m)
-                self._due[msg_id] = _next(due, max(self._intervals[msg_id], floor), now)
+                self._due[msg_id] = _next(self._capped(self._intervals[msg_id]), phase, now)
         rate = self.params["GAS_RATE_HZ"].value
-        if rate > 0 and self._booted and now >= self._next_gas - 1e-6:
+        gas_on = rate > 0 and self._booted
+        if gas_on and now >= self._next_gas - 1e-6:
             out.append(self._gas())
-            self._next_gas = _next(self._next_gas, max(1.0 / rate, floor), now)
+            self._next_gas = _next(self._capped(1.0 / rate), phase, now)
+        self._next_event = min(
+            self._next_heartbeat,
+            self._next_timesync,
+            self._next_gas if gas_on else math.inf,
+            *self._due.values(),
+        )
         return out
+
+    def _capped(self, interval: float) -> float:
+        return max(interval, self.config.min_stream_interval_s)
 
     def state(self) -> VehicleState:
         e, n, u = self.copter.pos
@@ -322,17 +342,28 @@ class Autopilot:
     # ---------------------------------------------------------------------------------- physics
     def _advance(self, now_s: float) -> None:
         dt = self.config.physics_dt
-        while (self._steps + 1) * dt <= now_s + 1e-9:
-            self._steps += 1
+        target = self._steps
+        while (target + 1) * dt <= now_s + 1e-9:
+            target += 1
+        c = self.copter
+        while self._steps < target:
+            n = target - self._steps
+            if c.cruise_steps > 0 and c.motors:
+                n = min(n, c.cruise_steps)
+                c.cruise(dt, n)  # steady straight flight or hover: integration only, same arithmetic
+                if self.mode == Mode.RTL:
+                    self._rtl_step()
+            elif c.landed and (not c.motors or c.goal in (Goal.IDLE, Goal.LAND, Goal.SINK)):
+                c.idle_on_ground(dt, n)  # parked: nothing moves
+            else:
+                n = 1
+                self._step(dt)
+            self._steps += n
             self.time_s = self._steps * dt
-            self._step(dt)
         self._events()
 
     def _step(self, dt: float) -> None:
         c = self.copter
-        if c.landed and (not c.motors or c.goal in (Goal.IDLE, Goal.LAND, Goal.SINK)):
-            c.idle_on_ground(dt)
-            return
         before = c.pos[0], c.pos[1]
         touchdown = c.step(dt)
         de, dn = c.pos[0] - before[0], c.pos[1] - before[1]
@@ -348,6 +379,7 @@ class Autopilot:
         now, cfg = self.time_s, self.config
         if not self._booted and now >= cfg.boot_s:
             self._booted = True
+            self._next_event = 0.0
             major, minor, patch = VERSION
             self._text(mavlink2.MAV_SEVERITY_INFO, f"ArduCopter V{major}.{minor}.{patch} (sitl_mock)")
             self._text(mavlink2.MAV_SEVERITY_INFO, "ArduPilot Ready")
@@ -417,6 +449,7 @@ class Autopilot:
         return out
 
     def _disarm(self) -> None:
+        self.copter.cruise_steps = 0
         self.armed = False
         self.copter.motors = False
         self.copter.goal = Goal.IDLE
@@ -550,11 +583,11 @@ class Autopilot:
             return R.MAV_RESULT_ACCEPTED if self._set_mode(Mode.LAND) else R.MAV_RESULT_FAILED
         if command == R.MAV_CMD_DO_CHANGE_SPEED:
             if int(p[0]) in (0, 1) and p[1] > 0:
-                self.copter.speed = p[1]
+                self.copter.set_speeds(horizontal=p[1])
             elif int(p[0]) == 2 and p[1] > 0:
-                self.copter.speed_up = p[1]
+                self.copter.set_speeds(up=p[1])
             elif int(p[0]) == 3 and p[1] > 0:
-                self.copter.speed_dn = p[1]
+                self.copter.set_speeds(down=p[1])
             else:
                 return R.MAV_RESULT_FAILED
             return R.MAV_RESULT_ACCEPTED
@@ -584,7 +617,7 @@ class Autopilot:
             if not self._set_mode(Mode.GUIDED):
                 return R.MAV_RESULT_FAILED
         if p[0] > 0:
-            self.copter.speed = p[0]
+            self.copter.set_speeds(horizontal=p[0])
         c = self.copter
         here = self.home.to_geodetic(*c.pos)
         lat = p[4] if p[4] and math.isfinite(p[4]) else here[0]
@@ -619,7 +652,8 @@ class Autopilot:
             self._due.pop(msg_id, None)
         else:
             self._intervals[msg_id] = interval_s
-            self._due.setdefault(msg_id, _first(interval_s, self.time_s))
+            self._due[msg_id] = _first(self._capped(interval_s), self.config.stream_phase, self.time_s)
+        self._next_event = 0.0
 
     def _request_message(self, msg_id: int) -> int:
         builder = self._builders.get(msg_id)
@@ -997,19 +1031,19 @@ class Autopilot:
         return self.gas_encoder.encode(self._time_ms(), value)
 
 
-def _next(due: float, interval: float, now: float) -> float:
-    """The first point after ``now`` on the grid k * interval from boot.
+def _next(interval: float, phase: float, now: float) -> float:
+    """The first point after ``now`` on the grid (k + phase) * interval from boot.
 
-    Every stream sits on its own grid from time zero, so streams with the same rate come due on
-    the same physics step (a gas reading and a position share a time_boot_ms) and a late tick
-    never sends a burst to catch up.
+    Every stream sits on its own grid from time zero, so a vehicle's streams with the same rate
+    come due on the same physics step (a gas reading and a position share a time_boot_ms) and a
+    late tick never sends a burst to catch up.
     """
-    return (math.floor(now / interval + 1e-6) + 1) * interval
+    return (math.floor(now / interval - phase + 1e-6) + 1 + phase) * interval
 
 
-def _first(interval: float, now: float) -> float:
+def _first(interval: float, phase: float, now: float) -> float:
     """The first grid point at or after ``now``."""
-    return math.ceil(now / interval - 1e-6) * interval
+    return (math.ceil(now / interval - phase - 1e-6) + phase) * interval
 
 
 _HANDLERS: dict[str, Callable[[Autopilot, Message], list[Message]]] = {

@@ -85,6 +85,7 @@ class Copter:
     __slots__ = (
         "battery",
         "config",
+        "cruise_steps",
         "goal",
         "landed",
         "motors",
@@ -111,9 +112,12 @@ class Copter:
         self.speed_dn = config.descent_rate
         self.battery = 1.0
         self.touchdowns = 0
+        self.cruise_steps = 0
+        """Steps left in a steady straight cruise, integrated by ``cruise`` without the controller."""
 
     # --- goals -------------------------------------------------------------------------------
     def goto(self, east: float, north: float, up: float) -> None:
+        self.cruise_steps = 0
         self.goal = Goal.POSITION
         self.target = [east, north, up]
 
@@ -122,16 +126,31 @@ class Copter:
         self.goto(self.pos[0], self.pos[1], self.pos[2])
 
     def fly_velocity(self, ve: float, vn: float, vu: float) -> None:
+        self.cruise_steps = 0
         self.goal = Goal.VELOCITY
         self.target = [ve, vn, vu]
 
     def land(self) -> None:
+        self.cruise_steps = 0
         self.goal = Goal.LAND
         self.target = [self.pos[0], self.pos[1], 0.0]
 
     def sink(self) -> None:
+        self.cruise_steps = 0
         self.goal = Goal.SINK
         self.target = [self.pos[0], self.pos[1], 0.0]
+
+    def set_speeds(
+        self, horizontal: float | None = None, up: float | None = None, down: float | None = None
+    ) -> None:
+        """WP_SPD / WP_SPD_UP / WP_SPD_DN or DO_CHANGE_SPEED: takes effect on the next step."""
+        self.cruise_steps = 0
+        if horizontal is not None:
+            self.speed = horizontal
+        if up is not None:
+            self.speed_up = up
+        if down is not None:
+            self.speed_dn = down
 
     def horizontal_distance_to(self, east: float, north: float) -> float:
         return math.hypot(east - self.pos[0], north - self.pos[1])
@@ -165,7 +184,59 @@ class Copter:
         self.vel[1] += dvn
         av = cfg.vertical_accel * dt
         self.vel[2] += max(-av, min(av, vu_des - self.vel[2]))
-        return self._integrate(dt)
+        touchdown = self._integrate(dt)
+        if self.goal == Goal.POSITION and not touchdown:
+            self._enter_cruise(dt)
+        return touchdown
+
+    def _enter_cruise(self, dt: float) -> None:
+        """At cruise speed on a straight line, level, and far from the target: coast exactly.
+        Settled on the target (within 0.1 mm, at rest): hold it exactly.
+
+        The controller would keep commanding the same velocity until the braking curve starts, so
+        those steps are pure integration. The decision depends on the state alone, never on how
+        many steps the caller asks for at once, so results do not depend on wall-clock ticks.
+        """
+        cfg, p, v, t = self.config, self.pos, self.vel, self.target
+        if (
+            abs(t[0] - p[0]) < 1e-4
+            and abs(t[1] - p[1]) < 1e-4
+            and abs(t[2] - p[2]) < 1e-4
+            and abs(v[0]) < 1e-4
+            and abs(v[1]) < 1e-4
+            and abs(v[2]) < 1e-4
+        ):
+            # settled on the target: hold it exactly until the goal changes
+            p[0], p[1], p[2] = t
+            v[0] = v[1] = v[2] = 0.0
+            self.cruise_steps = 1 << 62
+            return
+        speed = self.speed
+        if abs(math.hypot(v[0], v[1]) - speed) > 1e-9 or abs(v[2]) > 1e-3 or abs(t[2] - p[2]) > 1e-3:
+            return
+        de, dn = t[0] - p[0], t[1] - p[1]
+        dist = math.hypot(de, dn)
+        if dist <= 0 or abs(v[0] * dn - v[1] * de) > 1e-9 * dist * speed:
+            return
+        brake = max(speed * speed / (2.0 * cfg.max_accel), speed / cfg.position_gain)
+        steps = math.floor((dist - brake) / (speed * dt)) - 1
+        if steps >= 1:
+            v[0], v[1], v[2] = de * speed / dist, dn * speed / dist, 0.0
+            p[2] = t[2]
+            self.cruise_steps = steps
+
+    def cruise(self, dt: float, n: int) -> None:
+        """``n`` cruise steps: the same arithmetic as ``n`` calls of ``step``'s integration."""
+        p = self.pos
+        de, dn = self.vel[0] * dt, self.vel[1] * dt
+        drain = 1.0 * dt / self.config.battery_endurance_s
+        e, north, b = p[0], p[1], self.battery
+        for _ in range(n):
+            e += de
+            north += dn
+            b = max(0.0, b - drain)
+        p[0], p[1], self.battery = e, north, b
+        self.cruise_steps -= n
 
     def _demand(self) -> tuple[float, float, float]:
         cfg = self.config
@@ -210,10 +281,11 @@ class Copter:
         rate = 1.0 if airborne else cfg.battery_ground_fraction
         self.battery = max(0.0, self.battery - rate * dt / cfg.battery_endurance_s)
 
-    def idle_on_ground(self, dt: float) -> None:
-        """Armed on the ground with motors spinning: a small drain."""
+    def idle_on_ground(self, dt: float, n: int = 1) -> None:
+        """``n`` steps parked; armed with motors spinning that is a small drain."""
         if self.motors and self.landed:
-            self._drain(dt, airborne=False)
+            for _ in range(n):
+                self._drain(dt, airborne=False)
 
     # --- what the sensors report -------------------------------------------------------------
     @property

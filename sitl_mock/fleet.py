@@ -37,14 +37,21 @@ class FleetConfig:
     """Cap on each periodic message per vehicle in wall-clock terms (0: no cap); see docs."""
     seed: int = 0
     autopilot: AutopilotConfig = field(default_factory=AutopilotConfig)
-    max_step_s: float = 1.0
-    """Most simulated time one loop iteration may cover before the clock slips (SimClock)."""
+    max_lag_wall_s: float = 0.05
+    """Most wall time one loop iteration may cover before the clock slips (SimClock): beyond it the
+    simulation slows down instead of jumping ahead."""
 
     def __post_init__(self) -> None:
         if not (self.speedup > 0 and math.isfinite(self.speedup)):
             raise ValueError(f"speed-up must be a finite number above 0, got {self.speedup}")
+        if not self.max_lag_wall_s > 0:
+            raise ValueError(f"max_lag_wall_s must be above 0, got {self.max_lag_wall_s}")
         if self.max_wall_rate_hz < 0:
             raise ValueError(f"wall-clock rate cap must be at least 0 Hz, got {self.max_wall_rate_hz}")
+
+    @property
+    def max_step_s(self) -> float:
+        return max(self.autopilot.physics_dt, self.max_lag_wall_s * self.speedup)
 
 
 @dataclass(frozen=True)
@@ -112,9 +119,12 @@ class Fleet:
         self.vehicles: dict[int, Vehicle] = {}
         epoch = time.time()
         try:
-            for spec, seq in zip(specs, seeds, strict=True):
+            for k, (spec, seq) in enumerate(zip(specs, seeds, strict=True)):
                 sensor_seq, gps_seq, link_seq = seq.spawn(3)
-                ap_cfg = replace(config.autopilot, sysid=spec.sysid, min_stream_interval_s=floor)
+                phase = (k * 0.6180339887498949) % 1.0  # golden-ratio spread: no two vehicles in step
+                ap_cfg = replace(
+                    config.autopilot, sysid=spec.sysid, min_stream_interval_s=floor, stream_phase=phase
+                )
                 home = HomeFrame(spec.home.latitude, spec.home.longitude, spec.home.altitude)
                 sensor = GasSensor(plume, self.sensor_model, np.random.default_rng(sensor_seq))
                 ap = Autopilot(ap_cfg, home, spec.home_enu, sensor, np.random.default_rng(gps_seq), epoch)

@@ -355,7 +355,7 @@ def test_fault_injection_drop_cut_duplicate_delay_kill_low_battery(
     fleet.set_faults(1, Faults(duplicate=1.0))
     hbs = [m for m in collect(gcs, fleet, 4.0) if m.get_type() == "HEARTBEAT"]
     seqs = [m.get_seq() for m in hbs]
-    assert len(hbs) >= 4 and all(seqs.count(s) == 2 for s in seqs), seqs
+    assert len(hbs) >= 4 and all(seqs.count(s) == 2 for s in seqs[1:-1]), seqs  # window may split a pair
     fleet.set_faults(1, Faults(delay_s=4.0))
     sent = fleet.sim_time
     gcs.mav.command_long_send(1, 1, R.MAV_CMD_DO_SET_MODE, 0, 1, Mode.GUIDED, 0, 0, 0, 0, 0)
