@@ -527,3 +527,106 @@ def test_physics_does_not_depend_on_how_often_it_is_ticked() -> None:
             k += 1
         runs.append(tuple(ap.copter.pos) + tuple(ap.copter.vel))
     assert runs[0] == runs[1]
+
+
+def test_timesync_is_answered_with_the_vehicle_clock() -> None:
+    sim = Sim(make())
+    sim.run(5.0)
+    out = sim.send(R.MAVLink_timesync_message(0, 123456789))
+    assert [(m.get_type(), m.ts1) for m in out] == [("TIMESYNC", 123456789)]
+    assert out[0].tc1 == 5_000_000_000
+    assert sim.send(R.MAVLink_timesync_message(42, 1)) == []  # a reply, not a request
+
+
+def test_global_int_frame_is_amsl_and_local_offset_is_relative() -> None:
+    ap = make()
+    sim = Sim(ap)
+    sim.guided_armed_in_air(6.0)
+    lat, lon, _ = (float(v) for v in to_geodetic(CMAC, HOME_ENU[0] + 4.0, HOME_ENU[1] - 3.0, 0.0))
+    amsl = ap.home.altitude + 9.0
+    sim.send(
+        R.MAVLink_set_position_target_global_int_message(
+            0,
+            1,
+            1,
+            R.MAV_FRAME_GLOBAL_INT,
+            3576,
+            round(lat * 1e7),
+            round(lon * 1e7),
+            amsl,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+            0,
+        )
+    )
+    sim.run(sim.t + 20)
+    assert ap.copter.pos == pytest.approx([4.0, -3.0, 9.0], abs=0.02)
+    sim.send(
+        R.MAVLink_set_position_target_local_ned_message(
+            0, 1, 1, R.MAV_FRAME_LOCAL_OFFSET_NED, 3576, 2.0, 1.0, 1.0, 0, 0, 0, 0, 0, 0, 0, 0
+        )
+    )
+    sim.run(sim.t + 15)
+    assert ap.copter.pos == pytest.approx([5.0, -1.0, 8.0], abs=0.02)
+
+
+def test_reposition_needs_guided_or_the_change_mode_flag() -> None:
+    ap = make()
+    sim = Sim(ap)
+    sim.guided_armed_in_air(5.0)
+    sim.command(R.MAV_CMD_DO_SET_MODE, 1, Mode.BRAKE)
+    lat, lon, _ = (float(v) for v in to_geodetic(CMAC, HOME_ENU[0] + 5.0, HOME_ENU[1], 0.0))
+    cmd_int = R.MAVLink_command_int_message(
+        1,
+        1,
+        R.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        R.MAV_CMD_DO_REPOSITION,
+        0,
+        0,
+        -1,
+        0,
+        0,
+        0,
+        round(lat * 1e7),
+        round(lon * 1e7),
+        5.0,
+    )
+    assert sim.send(cmd_int)[0].result == R.MAV_RESULT_DENIED
+    cmd_int.param2 = R.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE
+    assert sim.send(cmd_int)[0].result == R.MAV_RESULT_ACCEPTED
+    assert ap.mode == Mode.GUIDED
+    sim.run(sim.t + 15)
+    assert ap.copter.pos == pytest.approx([5.0, 0.0, 5.0], abs=0.02)
+
+
+def test_mavproxy_style_guided_mission_item() -> None:
+    ap = make()
+    sim = Sim(ap)
+    sim.guided_armed_in_air(5.0)
+    lat, lon, _ = (float(v) for v in to_geodetic(CMAC, HOME_ENU[0], HOME_ENU[1] + 6.0, 0.0))
+    item = R.MAVLink_mission_item_int_message(
+        1,
+        1,
+        0,
+        R.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+        R.MAV_CMD_NAV_WAYPOINT,
+        2,
+        0,
+        0,
+        0,
+        0,
+        0,
+        round(lat * 1e7),
+        round(lon * 1e7),
+        7.0,
+    )
+    assert sim.send(item)[0].type == R.MAV_MISSION_ACCEPTED
+    sim.run(sim.t + 15)
+    assert ap.copter.pos == pytest.approx([0.0, 6.0, 7.0], abs=0.02)
+    sim.command(R.MAV_CMD_DO_SET_MODE, 1, Mode.BRAKE)
+    assert sim.send(item)[0].type == R.MAV_MISSION_ERROR

@@ -25,7 +25,7 @@ from planner.mission.geo import to_geodetic, to_local
 from planner.world.plume import Plume
 from sitl_mock.__main__ import main
 from sitl_mock.autopilot import AutopilotConfig, Mode
-from sitl_mock.endpoint import Faults, Link, LinkSpec, expand_template
+from sitl_mock.endpoint import Faults, Link, LinkSpec, SimClock, expand_template
 from sitl_mock.fleet import Fleet, FleetConfig, fleet_from_mission
 
 R = mavlink2
@@ -327,6 +327,36 @@ def test_tcpin_link_and_new_client_takes_over() -> None:
             finally:
                 c.close()
     assert fleet.error is None
+
+
+def test_sim_clock_slips_instead_of_jumping_when_the_loop_stalls() -> None:
+    wall = [0.0]
+    clock = SimClock(100.0, max_step_s=5.0, wall=lambda: wall[0])
+    wall[0] = 0.04
+    assert clock.advance() == pytest.approx(4.0)
+    wall[0] = 1.04  # a one-second stall: 100 simulated seconds owed
+    assert clock.advance() == pytest.approx(9.0) and clock.slipped_s == pytest.approx(95.0)
+    wall[0] = 1.05
+    assert clock.advance() == pytest.approx(10.0)  # and on at 100x from there
+    with pytest.raises(ValueError, match="speed-up"):
+        SimClock(0.0)
+
+
+def test_incoming_drops_lose_commands() -> None:
+    gcs = gcs_listening()
+    fleet = make_fleet(f"udpout:127.0.0.1:{gcs_port(gcs)}")
+    try:
+        with fleet:
+            wait_booted(gcs)
+            fleet.set_faults(1, Faults(drop_in=1.0))
+            gcs.mav.command_long_send(1, 1, R.MAV_CMD_DO_SET_MODE, 0, 1, Mode.GUIDED, 0, 0, 0, 0, 0)
+            assert gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.5) is None
+            assert fleet.state(1).mode == Mode.STABILIZE
+            assert fleet.vehicles[1].link.stats.dropped_in >= 1
+            fleet.set_faults(1, Faults())
+            assert command(gcs, R.MAV_CMD_DO_SET_MODE, 1, Mode.GUIDED) == R.MAV_RESULT_ACCEPTED
+    finally:
+        gcs.close()
 
 
 def test_speedup_clock_tracks_wall_time() -> None:
