@@ -11,6 +11,7 @@ system id. docs/sitl_mock.md lists where this deviates from the real autopilot.
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import IntEnum
@@ -791,6 +792,24 @@ class Autopilot:
         self._apply_param(name)
         return [self._param_value(name)]
 
+    def _on_file_transfer_protocol(self, msg: Message) -> list[Message]:
+        """MAVFTP is not implemented: every request is NAKed at once so a ground station falls back
+        (MAVProxy downloads parameters with PARAM_REQUEST_LIST instead) rather than timing out."""
+        if msg.target_component not in (0, self.config.compid):
+            return []
+        seq, session, opcode = struct.unpack_from("<HBB", bytes(msg.payload[:4]))
+        if opcode in (1, 2):  # TerminateSession, ResetSessions: nothing to do, ACK
+            reply, data = 128, b""
+        else:  # list, open, CRC of a path: FileNotFound; anything needing a session: Fail
+            reply, data = 129, bytes([10 if opcode in (3, 4, 8, 10, 11, 13, 14) else 1])
+        header = struct.pack("<HBBBBBBI", (seq + 1) & 0xFFFF, session, reply, len(data), opcode, 0, 0, 0)
+        payload = list((header + data).ljust(251, b"\0"))
+        return [
+            mavlink2.MAVLink_file_transfer_protocol_message(
+                0, msg.get_srcSystem(), msg.get_srcComponent(), payload
+            )
+        ]
+
     def _on_timesync(self, msg: Message) -> list[Message]:
         if msg.tc1 != 0:
             return []
@@ -1065,4 +1084,5 @@ _HANDLERS: dict[str, Callable[[Autopilot, Message], list[Message]]] = {
     "PARAM_REQUEST_READ": Autopilot._on_param_request_read,
     "PARAM_SET": Autopilot._on_param_set,
     "TIMESYNC": Autopilot._on_timesync,
+    "FILE_TRANSFER_PROTOCOL": Autopilot._on_file_transfer_protocol,
 }

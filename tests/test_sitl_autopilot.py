@@ -630,3 +630,16 @@ def test_mavproxy_style_guided_mission_item() -> None:
     assert ap.copter.pos == pytest.approx([0.0, 6.0, 7.0], abs=0.02)
     sim.command(R.MAV_CMD_DO_SET_MODE, 1, Mode.BRAKE)
     assert sim.send(item)[0].type == R.MAV_MISSION_ERROR
+
+
+def test_mavftp_requests_are_naked_at_once() -> None:
+    import struct
+
+    sim = Sim(make())
+    sim.run(1.5)
+    name = b"@PARAM/param.pck"
+    payload = list((struct.pack("<HBBBBBBI", 7, 0, 4, len(name), 0, 0, 0, 0) + name).ljust(251, b"\0"))
+    out = sim.send(R.MAVLink_file_transfer_protocol_message(0, 1, 1, payload))
+    assert len(out) == 1 and out[0].target_system == 255
+    seq, _, opcode, size, req_opcode = struct.unpack_from("<HBBBB", bytes(out[0].payload))
+    assert (seq, opcode, size, req_opcode, out[0].payload[12]) == (8, 129, 1, 4, 10)  # NAK FileNotFound

@@ -69,9 +69,14 @@ class Console:
         self.proc.stdin.write(command + "\n")
         self.proc.stdin.flush()
 
-    def expect(self, pattern: str, timeout: float = 10.0) -> re.Match[str]:
+    def expect(self, pattern: str, timeout: float = 10.0, anywhere: bool = False) -> re.Match[str]:
+        """The next line matching ``pattern``; with ``anywhere``, lines already consumed count too."""
         deadline = time.monotonic() + timeout
         rx = re.compile(pattern)
+        if anywhere:
+            for line in self.transcript:
+                if m := rx.search(line):
+                    return m
         while True:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
@@ -146,6 +151,8 @@ def test_mavproxy_sees_arms_takes_off_and_flies_the_mock(tmp_path: Path) -> None
         e, n, _ = to_local(MISSION.site.origin, int(m.group(1)) * 1e-7, int(m.group(2)) * 1e-7, 0.0)
         assert np.hypot(float(e) - goal[0], float(n) - goal[1]) < 1.0  # MAVProxy's view of the position
         assert abs(int(m.group(4)) / 1000 - 10.0) < 0.5
+        # parameters came over PARAM_REQUEST_LIST after the mock NAKed MAVProxy's MAVFTP request
+        assert int(console.expect(r"Received (\d+) parameters", 10, anywhere=True).group(1)) >= 20
         console.type("mode rtl")
         console.expect(r"Mode RTL")
         state = fleet.state(1)
