@@ -110,6 +110,8 @@ class Fleet:
         self.clock = SimClock(config.speedup, config.max_step_s)
         self.stats = LoopStats()
         self._lock = threading.RLock()
+        self._stepped = threading.Condition(self._lock)
+        """Notified after every loop iteration, for ``wait_until``."""
         self._selector = selectors.DefaultSelector()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -173,6 +175,9 @@ class Fleet:
         except BaseException as exc:  # surfaced to tests and the CLI rather than lost in a thread
             self.error = exc
             self._stop.set()
+        finally:
+            with self._lock:
+                self._stepped.notify_all()
 
     def _loop(self) -> None:
         dt_sim = self.config.autopilot.physics_dt
@@ -201,8 +206,24 @@ class Fleet:
                     self.stats.messages_in += len(msgs)
                     for msg in msgs:
                         v.link.send(v.autopilot.handle(msg, now), now)
-            self.stats.iterations += 1
+                self.stats.iterations += 1
+                self._stepped.notify_all()
             self.stats.busy_s += time.monotonic() - start
+
+    def wait_until(self, predicate: Callable[[Fleet], bool], timeout_s: float) -> bool:
+        """Block until ``predicate(fleet)`` holds after a loop iteration, or ``timeout_s`` wall seconds.
+
+        The predicate runs under the loop's lock, so it sees a consistent state of every vehicle.
+        False on timeout or when the loop has stopped.
+        """
+        deadline = time.monotonic() + timeout_s
+        with self._lock:
+            while not predicate(self):
+                remaining = deadline - time.monotonic()
+                if remaining <= 0 or self._stop.is_set() or self._thread is None:
+                    return False
+                self._stepped.wait(remaining)
+            return True
 
     # ------------------------------------------------------------------------ inspection/faults
     @property
@@ -255,6 +276,8 @@ def fleet_from_mission(
     """Vehicles ``sysid_base..`` with homes spread around the launch point (or the area centre)."""
     if count < 1:
         raise ValueError(f"count must be at least 1, got {count}")
+    if not home_spacing > 0:
+        raise ValueError(f"home spacing must be above 0 m, got {home_spacing}")
     if not sysid_base >= 1 or sysid_base + count - 1 > 255:
         raise ValueError(f"system ids {sysid_base}..{sysid_base + count - 1} do not fit in 1..255")
     area = mission.area

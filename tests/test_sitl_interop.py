@@ -125,7 +125,7 @@ def test_mavproxy_sees_arms_takes_off_and_flies_the_mock(tmp_path: Path) -> None
     )
     try:
         console.expect(r"online system 1", 20)
-        wait_for(lambda: fleet.call(1, lambda ap: ap.ekf_ready), 10, "the position estimate")
+        assert fleet.wait_until(lambda f: f.call(1, lambda ap: ap.ekf_ready), 10), "no position estimate"
         console.type("mode guided")
         console.expect(r"Mode GUIDED")
         console.type("arm throttle")
@@ -133,17 +133,16 @@ def test_mavproxy_sees_arms_takes_off_and_flies_the_mock(tmp_path: Path) -> None
         console.expect(r"ARMED")
         console.type("takeoff 10")
         console.expect(r"NAV_TAKEOFF: ACCEPTED")
-        wait_for(lambda: fleet.state(1).up > 9.5, 10, "takeoff to 10 m")
+        assert fleet.wait_until(lambda f: f.state(1).up > 9.5, 10), "no takeoff to 10 m"
         home = fleet.state(1)
         goal = (home.home_east + 12.0, home.home_north + 9.0)
         lat, lon = target_latlon(*goal)
         console.type(f"guided {lat:.7f} {lon:.7f} 10")  # DO_REPOSITION or a current=2 mission item
         console.expect(r"(DO_REPOSITION: ACCEPTED|MISSION_ACK)")
-        wait_for(
-            lambda: np.hypot(fleet.state(1).east - goal[0], fleet.state(1).north - goal[1]) < 0.3,
-            15,
-            "arrival",
+        arrived = fleet.wait_until(
+            lambda f: np.hypot(f.state(1).east - goal[0], f.state(1).north - goal[1]) < 0.3, 15
         )
+        assert arrived, "the vehicle did not arrive"
         console.type("status GLOBAL_POSITION_INT")
         m = console.expect(
             r"GLOBAL_POSITION_INT \{.*lat : (-?\d+), lon : (-?\d+), alt : (-?\d+), relative_alt : (-?\d+)"

@@ -10,7 +10,7 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -69,14 +69,6 @@ def link() -> Iterator[tuple[mavutil.mavfile, Fleet]]:
 def wait_booted(gcs: mavutil.mavfile) -> None:
     """A heartbeat past BOOT: messages sent while the autopilot boots are ignored, as on ArduPilot."""
     recv(gcs, "HEARTBEAT", timeout=5, cond="HEARTBEAT.system_status!=1")
-
-
-def wait_for(predicate: Callable[[], bool], timeout: float, what: str) -> None:
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-        time.sleep(0.005)  # polling interval of a bounded wait, not a synchronisation sleep
 
 
 def recv(gcs: mavutil.mavfile, kind: str | list[str], timeout: float = 3.0, cond: str | None = None):
@@ -366,7 +358,7 @@ def test_speedup_clock_tracks_wall_time() -> None:
         with fleet:
             assert gcs.wait_heartbeat(timeout=5) is not None
             sim0, wall0 = fleet.sim_time, time.monotonic()
-            wait_for(lambda: time.monotonic() - wall0 > 0.5, 2, "half a second")
+            assert fleet.wait_until(lambda f: time.monotonic() - wall0 > 0.5, 2)
             rate = (fleet.sim_time - sim0) / (time.monotonic() - wall0)
             assert 17.0 < rate < 21.0
             assert fleet.clock.slipped_s == 0.0
@@ -523,3 +515,14 @@ def test_cli_process_runs_two_vehicles_and_stops_cleanly_on_sigterm() -> None:
             proc.communicate()
         a.close()
         b.close()
+
+
+def test_wait_until_sees_the_condition_and_times_out_otherwise() -> None:
+    fleet = make_fleet("udpin:127.0.0.1:0")
+    assert not fleet.wait_until(lambda f: True is False, 0.1)  # not started
+    with fleet:
+        assert fleet.wait_until(lambda f: f.sim_time > 2.0, 5)
+        started = time.monotonic()
+        assert not fleet.wait_until(lambda f: f.state(1).armed, 0.2)
+        assert 0.15 < time.monotonic() - started < 1.0
+    assert not fleet.wait_until(lambda f: f.sim_time < 0, 0.5)  # stopped: returns at once
