@@ -11,6 +11,7 @@ import os
 import queue
 import re
 import shutil
+import socket
 import subprocess
 import sys
 import threading
@@ -29,9 +30,16 @@ from sitl_mock.fleet import Fleet, FleetConfig, fleet_from_mission
 MISSION = load_mission(Path(__file__).parent / "data" / "mock-site.toml")
 
 
-def start_fleet(speedup: float) -> Fleet:
+def start_fleet(speedup: float, connect: str = "udpin:127.0.0.1:0") -> Fleet:
     config = FleetConfig(speedup=speedup, max_wall_rate_hz=40.0, seed=1, autopilot=AutopilotConfig())
-    return fleet_from_mission(MISSION, 1, config, connect="udpin:127.0.0.1:0").start()
+    return fleet_from_mission(MISSION, 1, config, connect=connect).start()
+
+
+def free_udp_port() -> int:
+    """A port the kernel just handed out, for a third-party program that must bind it itself."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
 
 
 def wait_for(predicate: Callable[[], object], timeout: float, what: str) -> None:
@@ -165,16 +173,21 @@ def test_mavproxy_sees_arms_takes_off_and_flies_the_mock(tmp_path: Path) -> None
 
 # -------------------------------------------------------------------------------------- MAVSDK
 def test_mavsdk_connects_reads_position_arms_and_goes_to_a_location() -> None:
-    """MAVSDK 4 (the native binding): connect, health, position, arm, takeoff, goto_location."""
+    """MAVSDK 4 (the native binding): connect, health, position, arm, takeoff, goto_location.
+
+    The conventional direction this time: the mock sends to a ground station listening on UDP.
+    """
     pytest.importorskip("mavsdk", reason="MAVSDK-Python is not installed (pip install mavsdk)")
     from mavsdk import ComponentType, Configuration, Mavsdk
     from mavsdk.plugins.action import Action
     from mavsdk.plugins.telemetry import Telemetry
 
-    fleet = start_fleet(speedup=10.0)
+    port = free_udp_port()
     sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    fleet: Fleet | None = None
     try:
-        assert int(sdk.add_any_connection(f"udpout://127.0.0.1:{fleet.address(1)[1]}")) == 0  # SUCCESS
+        assert int(sdk.add_any_connection(f"udpin://127.0.0.1:{port}")) == 0  # SUCCESS
+        fleet = start_fleet(speedup=10.0, connect=f"udpout:127.0.0.1:{port}")
         system = sdk.first_autopilot(10.0)
         assert system is not None, "MAVSDK did not discover the mock autopilot"
         telemetry, action = Telemetry(system), Action(system)
@@ -211,5 +224,6 @@ def test_mavsdk_connects_reads_position_arms_and_goes_to_a_location() -> None:
         assert np.hypot(truth.east - goal[0], truth.north - goal[1]) < 1.0
     finally:
         sdk.destroy()
-        fleet.stop()
-    assert fleet.error is None
+        if fleet is not None:
+            fleet.stop()
+    assert fleet is not None and fleet.error is None
