@@ -402,6 +402,9 @@ class Autopilot:
             self._ground_since = None
         if c.goal == Goal.VELOCITY and now - self._velocity_since > self.param("GUID_TIMEOUT"):
             c.fly_velocity(0.0, 0.0, 0.0)
+        if self.armed and c.battery <= 0.0:
+            self._text(mavlink2.MAV_SEVERITY_EMERGENCY, "Battery 1 exhausted: motors stopped")
+            self._disarm()  # in the air it falls
         if not self._battery_failsafe and c.voltage < self.param("BATT_LOW_VOLT"):
             self._battery_failsafe = True
             used = (1.0 - c.battery) * self.param("BATT_CAPACITY")
@@ -482,6 +485,8 @@ class Autopilot:
             new = Mode(mode)
         except ValueError:
             return False
+        if new == self.mode:
+            return True  # as ArduCopter: no re-entry, so a repeated GUIDED keeps the current target
         if new == Mode.AUTO and self.armed:
             return False
         if new in GPS_MODES and self.armed and not self._ekf_ready:

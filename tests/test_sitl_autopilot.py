@@ -643,3 +643,18 @@ def test_mavftp_requests_are_naked_at_once() -> None:
     assert len(out) == 1 and out[0].target_system == 255
     seq, _, opcode, size, req_opcode = struct.unpack_from("<HBBBB", bytes(out[0].payload))
     assert (seq, opcode, size, req_opcode, out[0].payload[12]) == (8, 129, 1, 4, 10)  # NAK FileNotFound
+
+
+def test_repeated_guided_keeps_the_target_and_an_empty_battery_stops_the_motors() -> None:
+    ap = make()
+    sim = Sim(ap)
+    sim.guided_armed_in_air(5.0)
+    sim.send(local_target(6, 0, -5))
+    sim.run(sim.t + 2)
+    assert sim.command(R.MAV_CMD_DO_SET_MODE, 1, Mode.GUIDED) == R.MAV_RESULT_ACCEPTED
+    sim.run(sim.t + 12)
+    assert ap.copter.pos[1] == pytest.approx(6.0, abs=0.02)
+    ap.force_low_battery(0.0)
+    sim.run(sim.t + 3)
+    assert not ap.armed and ap.copter.landed
+    assert any(sev == R.MAV_SEVERITY_EMERGENCY for sev, _ in sim.texts())
