@@ -117,7 +117,11 @@ def run_trial(mission: Mission, seed: int, trial: int, stop_mode: StopMode = "re
     """One trial; success is the strict requirement, met during the run or (mission mode) at its end."""
     engine, fleet, plume = build_trial(mission, seed, trial)
     requirement = requirement_for(mission, plume)
-    outcome = run_mission(engine, fleet, mission.stop, requirement if stop_mode == "requirement" else None)
+    if stop_mode == "requirement":  # the benchmark's rule: requirement or budget, never a stall
+        stop = dataclasses.replace(mission.stop, stall_generations=None)
+        outcome = run_mission(engine, fleet, stop, requirement)
+    else:
+        outcome = run_mission(engine, fleet, mission.stop)
     success = outcome.stop_reason is StopReason.REQUIREMENT or (
         stop_mode == "mission" and requirement(engine)
     )

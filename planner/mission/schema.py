@@ -5,11 +5,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Annotated, ClassVar
 
-from annotated_types import Ge, Gt, Len
+from annotated_types import Ge, Gt, Le, Len
 
 from planner.engine.config import SearchConfig
 from planner.engine.geometry import Rect
 from planner.mission.geo import CMAC, GeoPoint
+from planner.mission.links import endpoint_key, expand_template
 from planner.world.plume import PlumeModel, Source
 from planner.world.sensor import SensorModel
 
@@ -53,6 +54,85 @@ class StopRules:
 
 
 @dataclass(frozen=True)
+class Flight:
+    """How the vehicles fly the search: altitude layers, arrival, dwell and sampling."""
+
+    __pydantic_config__: ClassVar = FORBID
+
+    altitude: Annotated[float, Gt(0), Le(1000)] = 10.0
+    """The lowest layer, metres above each vehicle's home."""
+    layer_separation: Annotated[float, Ge(0), Le(100)] = 3.0
+    layers: Annotated[int, Ge(1), Le(255)] = 5
+    """Vehicle k flies at altitude + (k mod layers) * layer_separation."""
+    min_altitude: Annotated[float, Ge(0)] = 5.0
+    max_altitude: Annotated[float, Gt(0), Le(1000)] = 60.0
+    arrival_tolerance: Annotated[float, Gt(0)] = 0.5
+    """A vehicle has arrived when it is this close to its target horizontally, metres."""
+    arrival_timeout_s: Annotated[float, Gt(0)] = 180.0
+    """Longest a vehicle may take to arrive in one generation, simulated seconds."""
+    dwell_s: Annotated[float, Ge(0)] = 1.0
+    """Time on station after arrival while gas samples are collected, simulated seconds."""
+    samples_per_nest: Annotated[int, Ge(1)] = 3
+    """Gas samples averaged into one reading (taken during the dwell)."""
+    gas_message: Annotated[str, Len(1, 10)] = "GAS"
+    """NAMED_VALUE_FLOAT name of the gas reading."""
+
+    def __post_init__(self) -> None:
+        top = self.altitude + (self.layers - 1) * self.layer_separation
+        if self.altitude < self.min_altitude:
+            raise ValueError(
+                f"flight.altitude {self.altitude} is below flight.min_altitude {self.min_altitude}"
+            )
+        if top > self.max_altitude:
+            raise ValueError(f"the top layer ({top} m) is above flight.max_altitude {self.max_altitude}")
+
+    def layer_altitude(self, k: int) -> float:
+        return self.altitude + (k % self.layers) * self.layer_separation
+
+
+@dataclass(frozen=True)
+class VehicleLink:
+    __pydantic_config__: ClassVar = FORBID
+
+    connection: Annotated[str, Len(1, 300)]
+    """A pymavlink connection string: udpin:0.0.0.0:14550, tcp:127.0.0.1:5760, /dev/ttyUSB0, ..."""
+    sysid: Annotated[int, Ge(1), Le(255)]
+
+
+@dataclass(frozen=True)
+class Vehicles:
+    """Either a template for ``swarm.robots`` vehicles, or an explicit list of links."""
+
+    __pydantic_config__: ClassVar = FORBID
+
+    connection: Annotated[str, Len(1, 300)] = "udpin:0.0.0.0:{14550+10*i}"
+    """Template for vehicle i = 0..N-1 (the arithmetic in braces is evaluated, nothing else)."""
+    sysid_base: Annotated[int, Ge(1), Le(255)] = 1
+    """Vehicle i has system id sysid_base + i."""
+    links: tuple[VehicleLink, ...] | None = None
+
+    def resolve(self, count: int) -> tuple[VehicleLink, ...]:
+        if self.links is not None:
+            return self.links
+        return tuple(
+            VehicleLink(expand_template(self.connection, i), self.sysid_base + i) for i in range(count)
+        )
+
+
+@dataclass(frozen=True)
+class GroundStation:
+    __pydantic_config__: ClassVar = FORBID
+
+    sysid: Annotated[int, Ge(1), Le(255)] = 255
+    heartbeat_timeout_s: Annotated[float, Gt(0)] = 5.0
+    """A vehicle silent this long (simulated seconds) is lost."""
+    arm_timeout_s: Annotated[float, Gt(0)] = 120.0
+    """How long arming is retried while the autopilot refuses (simulated seconds)."""
+    connect_timeout_s: Annotated[float, Gt(0)] = 60.0
+    """How long to wait for every vehicle's first heartbeat, wall-clock seconds."""
+
+
+@dataclass(frozen=True)
 class Simulation:
     """The world the simulated and mock vehicles fly in; never shown to the search engine."""
 
@@ -61,6 +141,8 @@ class Simulation:
     sources: Annotated[tuple[Source, ...], Len(1, 1000)]
     plume: PlumeModel = PlumeModel()
     sensor: SensorModel = SensorModel()
+    speedup: Annotated[float, Gt(0), Le(10000)] = 50.0
+    """Simulated seconds per wall-clock second for the mock vehicles."""
 
 
 @dataclass(frozen=True)
@@ -72,6 +154,10 @@ class Mission:
     swarm: Swarm
     algorithm: SearchConfig
     stop: StopRules = field(default_factory=StopRules)
+    flight: Flight = field(default_factory=Flight)
+    vehicles: Vehicles | None = None
+    """Where the vehicles are; without it ``planner run`` starts mock vehicles (sitl_mock)."""
+    ground_station: GroundStation = field(default_factory=GroundStation)
     simulation: Simulation | None = None
 
     def __post_init__(self) -> None:
@@ -84,6 +170,16 @@ class Mission:
                 f"algorithm.n_hat ({self.algorithm.n_hat}) exceeds swarm.robots "
                 f"({self.swarm.robots}): no territory could ever be declared"
             )
+        if self.vehicles is not None:
+            links = self.vehicle_links
+            if len(links) != self.swarm.robots:
+                raise ValueError(
+                    f"vehicles.links lists {len(links)} vehicles but swarm.robots is {self.swarm.robots}"
+                )
+            _no_duplicates("system id", [str(link.sysid) for link in links])
+            _no_duplicates("port", [k for k in (endpoint_key(link.connection) for link in links) if k])
+            if self.ground_station.sysid in {link.sysid for link in links}:
+                raise ValueError(f"ground_station.sysid {self.ground_station.sysid} is also a vehicle's")
         if self.simulation is not None:
             for k, source in enumerate(self.simulation.sources):
                 if not self.area.contains([source.x, source.y]):
@@ -94,3 +190,15 @@ class Mission:
     @property
     def start(self) -> Rect:
         return self.swarm.start or self.area
+
+    @property
+    def vehicle_links(self) -> tuple[VehicleLink, ...]:
+        return (self.vehicles or Vehicles()).resolve(self.swarm.robots)
+
+
+def _no_duplicates(what: str, values: list[str]) -> None:
+    seen: set[str] = set()
+    for value in values:
+        if value in seen:
+            raise ValueError(f"duplicate vehicle {what} {value.removeprefix('listen:').removeprefix('to:')}")
+        seen.add(value)

@@ -1,0 +1,402 @@
+"""Real vehicles over MAVLink: ArduCopter 4.x in GUIDED mode, one link each.
+
+Nothing here relies on a behaviour only sitl_mock has: streams are requested (ArduCopter streams
+nothing until asked), arming is retried while the autopilot refuses, takeoff follows arming at
+once (ArduCopter disarms 10 s after arming on the ground), and a position target counts as
+received only when the vehicle's POSITION_TARGET_GLOBAL_INT stream shows it.
+
+Durations are simulated seconds, read from each vehicle's own time_boot_ms; the ratio of that
+clock to the wall clock is estimated as messages arrive, so timeouts scale with a mock's speed-up.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from planner.engine.cuckoo import Targets
+from planner.fleets.base import FlightReport
+from planner.mavlink import protocol
+from planner.mavlink.link import Link, wait_readable
+from planner.mavlink.vehicle import VehicleTracker
+from planner.mission.geo import GeoPoint, to_geodetic, to_local
+from planner.mission.schema import Flight, GroundStation, VehicleLink
+
+CONFIRM_TOLERANCE_M = 0.3
+RESEND_S = 1.0
+"""Re-send an unconfirmed target or an unanswered command after this many simulated seconds."""
+ARM_RETRY_S = 2.0
+POLL_WALL_S = 0.02
+
+
+class FleetError(RuntimeError):
+    """The fleet cannot start the mission (a vehicle never answered, never armed, ...)."""
+
+
+@dataclass
+class _Flight:
+    """One vehicle's progress through one generation."""
+
+    goal: tuple[float, float, float]
+    goal_local: tuple[float, float]
+    start_s: float
+    start_local: tuple[float, float]
+    sent_s: float
+    confirmed: bool = False
+    arrived_s: float | None = None
+    done_s: float | None = None
+    timed_out: bool = False
+
+
+@dataclass
+class FleetEvents:
+    """What happened that a person or a log wants to know, in order."""
+
+    lines: list[str] = field(default_factory=list)
+    sink: Callable[[str], None] | None = None
+
+    def __call__(self, text: str) -> None:
+        self.lines.append(text)
+        if self.sink is not None:
+            self.sink(text)
+
+
+class MavlinkFleet:
+    def __init__(
+        self,
+        links: Sequence[VehicleLink],
+        origin: GeoPoint,
+        flight: Flight,
+        ground_station: GroundStation,
+        speed_m_s: float,
+        events: Callable[[str], None] | None = None,
+    ) -> None:
+        self.origin = origin
+        self.flight = flight
+        self.gs = ground_station
+        self.speed = speed_m_s
+        self.events = FleetEvents(sink=events)
+        self.links: dict[int, Link] = {}
+        try:
+            for spec in links:
+                self.links[spec.sysid] = Link(spec.connection, ground_station.sysid)
+        except Exception:
+            self._close_links()
+            raise
+        self.trackers = {s: VehicleTracker(s, flight.gas_message) for s in self.links}
+        self.altitude = {s: flight.layer_altitude(k) for k, s in enumerate(self.links)}
+        self.lost: set[int] = set()
+        self.ever_lost: set[int] = set()
+        self._last_gcs_heartbeat = -math.inf
+        self._rate_anchor: dict[int, tuple[float, float]] = {}
+        self.rate = 1.0
+        """Estimated simulated seconds per wall second."""
+
+    # -- plumbing ------------------------------------------------------------------------------
+
+    @property
+    def active(self) -> list[int]:
+        return [s for s in self.links if s not in self.lost]
+
+    def _send(self, sysid: int, msg: protocol.Message) -> None:
+        self.links[sysid].send(msg)
+
+    def pump(self, timeout: float = POLL_WALL_S) -> None:
+        """Read every link once (waiting up to ``timeout``), heartbeat, and detect lost vehicles."""
+        wait_readable(self.links.values(), timeout)
+        wall = time.monotonic()
+        for sysid, link in self.links.items():
+            tracker = self.trackers[sysid]
+            for msg in link.receive():
+                tracker.handle(msg, wall)
+                if msg.get_type() == "STATUSTEXT" and msg.get_srcSystem() == sysid:
+                    self.events(f"vehicle {sysid}: {tracker.status_texts[-1]}")
+            if tracker.time_s is not None:
+                self._update_rate(sysid, wall, tracker.time_s)
+        if wall - self._last_gcs_heartbeat >= 1.0:
+            self._last_gcs_heartbeat = wall
+            for link in self.links.values():
+                link.send(protocol.heartbeat())
+        self._check_lost(wall)
+
+    def _update_rate(self, sysid: int, wall: float, sim: float) -> None:
+        anchor = self._rate_anchor.setdefault(sysid, (wall, sim))
+        if wall - anchor[0] > 0.5 and sim > anchor[1]:
+            rates = [
+                (self.trackers[s].time_s - a[1]) / max(self.trackers[s].last_heard_wall - a[0], 1e-9)
+                for s, a in self._rate_anchor.items()
+                if self.trackers[s].last_heard_wall and self.trackers[s].last_heard_wall - a[0] > 0.5
+            ]
+            if rates:
+                self.rate = max(0.1, float(np.median(rates)))
+
+    def sim_now(self, sysid: int) -> float:
+        """The vehicle's clock now, extrapolated from its last message at the estimated rate."""
+        t = self.trackers[sysid]
+        if t.time_s is None or t.last_heard_wall is None:
+            return 0.0
+        return t.time_s + self.rate * (time.monotonic() - t.last_heard_wall)
+
+    def _check_lost(self, wall: float) -> None:
+        for sysid, tracker in self.trackers.items():
+            heard = tracker.last_heartbeat_wall
+            # The timeout is in the vehicle's seconds; never less than three of its heartbeat
+            # intervals, which a sped-up simulator may stretch beyond one simulated second.
+            # A floor of one wall second absorbs scheduling jitter on a loaded machine.
+            allowed = max(
+                self.gs.heartbeat_timeout_s / self.rate, 3.0 * (tracker.heartbeat_gap_wall or 0.0), 1.0
+            )
+            silent = heard is not None and wall - heard > allowed
+            if silent and sysid not in self.lost:
+                self.lost.add(sysid)
+                self.ever_lost.add(sysid)
+                self.events(f"vehicle {sysid}: lost (no heartbeat for {self.gs.heartbeat_timeout_s:g} s)")
+            elif not silent and sysid in self.lost and heard is not None:
+                self.lost.discard(sysid)
+                self.events(f"vehicle {sysid}: heard again")
+
+    def _wall_cap(self, sim_seconds: float) -> float:
+        return time.monotonic() + 2.0 * sim_seconds / self.rate + 5.0
+
+    def _wait(
+        self, done: Callable[[], bool], sim_seconds: float, each: Callable[[], None] | None = None
+    ) -> bool:
+        """Pump until ``done()``; gives up after ``sim_seconds`` of the vehicles' clock (or the wall cap)."""
+        cap = self._wall_cap(sim_seconds)
+        start = self.fleet_clock()
+        while not done():
+            if time.monotonic() > cap or self.fleet_clock() - start > sim_seconds:
+                return False
+            self.pump()
+            if each is not None:
+                each()
+        return True
+
+    def fleet_clock(self) -> float:
+        return max((self.sim_now(s) for s in self.active), default=0.0)
+
+    def local_position(self, sysid: int) -> tuple[float, float]:
+        t = self.trackers[sysid]
+        e, n, _ = to_local(self.origin, t.lat, t.lon, t.alt_amsl)
+        return float(e), float(n)
+
+    # -- bringing the vehicles up ----------------------------------------------------------------
+
+    def connect(self) -> None:
+        """Wait for every vehicle's heartbeat and first position; ask for the streams we need."""
+        deadline = time.monotonic() + self.gs.connect_timeout_s
+        requested: dict[int, float] = {}
+        while True:
+            self.pump()
+            wall = time.monotonic()
+            for sysid, t in self.trackers.items():
+                if t.last_heartbeat_wall is not None and not t.has_position:
+                    if wall - requested.get(sysid, -math.inf) > 1.0:
+                        requested[sysid] = wall
+                        for msg in protocol.request_streams(sysid):
+                            self._send(sysid, msg)
+            missing = [s for s, t in self.trackers.items() if not t.has_position]
+            if not missing:
+                return
+            if wall > deadline:
+                silent = [s for s in missing if self.trackers[s].last_heartbeat_wall is None]
+                which = silent or missing
+                what = "sent no heartbeat" if silent else "sent no position"
+                links = ", ".join(f"{s} ({self.links[s].connection})" for s in which[:5])
+                raise FleetError(f"vehicle(s) {links} {what} within {self.gs.connect_timeout_s:g} s")
+
+    def prepare(self) -> None:
+        """Speed, GUIDED, arm (retrying while refused), take off at once, climb to each layer.
+
+        Each step is driven by the autopilot's COMMAND_ACK, not by its next heartbeat: ArduCopter
+        disarms 10 s after arming on the ground, and the takeoff must come before that.
+        """
+        for sysid in self.active:
+            self._send(sysid, protocol.change_speed(sysid, self.speed))
+        stage = dict.fromkeys(self.active, "mode")
+        last_sent: dict[int, float] = {}
+        takeoff_at: dict[int, float] = {}
+        accepted = protocol.mav.MAV_RESULT_ACCEPTED
+
+        def send(sysid: int, msg: protocol.Message, command_id: int) -> None:
+            self.trackers[sysid].acks.pop(command_id, None)
+            last_sent[sysid] = self.sim_now(sysid)
+            self._send(sysid, msg)
+
+        def step() -> None:
+            for sysid in self.active:
+                t, now = self.trackers[sysid], self.sim_now(sysid)
+                due = now - last_sent.get(sysid, -math.inf)
+                if stage[sysid] == "mode":
+                    if t.acks.get(protocol.mav.MAV_CMD_DO_SET_MODE) == accepted or t.guided:
+                        stage[sysid] = "arm"
+                    elif due >= RESEND_S:
+                        send(
+                            sysid, protocol.set_mode(sysid, protocol.GUIDED), protocol.mav.MAV_CMD_DO_SET_MODE
+                        )
+                if stage[sysid] == "arm":
+                    if t.acks.get(protocol.mav.MAV_CMD_COMPONENT_ARM_DISARM) == accepted:
+                        send(
+                            sysid,
+                            protocol.takeoff(sysid, self.altitude[sysid]),
+                            protocol.mav.MAV_CMD_NAV_TAKEOFF,
+                        )
+                        stage[sysid], takeoff_at[sysid] = "climb", now
+                    elif due >= ARM_RETRY_S:
+                        send(sysid, protocol.arm(sysid), protocol.mav.MAV_CMD_COMPONENT_ARM_DISARM)
+                elif stage[sysid] == "climb":
+                    if t.relative_alt is not None and t.relative_alt >= self.altitude[sysid] - 0.5:
+                        stage[sysid] = "up"
+                    elif t.acks.get(protocol.mav.MAV_CMD_NAV_TAKEOFF, accepted) != accepted or (
+                        now - takeoff_at[sysid] > 8.0 and (t.relative_alt or 0.0) < 0.5
+                    ):
+                        self.events(f"vehicle {sysid}: takeoff refused or not climbing; arming again")
+                        stage[sysid] = "arm"
+                        send(sysid, protocol.arm(sysid), protocol.mav.MAV_CMD_COMPONENT_ARM_DISARM)
+
+        step()
+        budget = self.gs.arm_timeout_s + 120.0
+        if not self._wait(lambda: all(stage[s] == "up" for s in self.active), budget, step):
+            failed = [s for s in self.active if stage[s] != "up"]
+            reasons = "; ".join(
+                f"{s} at {stage[s]}: {self.trackers[s].status_texts[-1] if self.trackers[s].status_texts else '-'}"
+                for s in failed[:5]
+            )
+            raise FleetError(f"vehicle(s) {failed[:10]} not airborne within {budget:g} s ({reasons})")
+
+    def _command_until(
+        self,
+        what: str,
+        build: Callable[[int], protocol.Message],
+        ok: Callable[[VehicleTracker], bool],
+        sim_timeout: float,
+        each: Callable[[], None] | None = None,
+        retry_s: float = RESEND_S,
+    ) -> None:
+        last: dict[int, float] = {}
+
+        def step() -> None:
+            for sysid in self.active:
+                if (
+                    not ok(self.trackers[sysid])
+                    and self.sim_now(sysid) - last.get(sysid, -math.inf) >= retry_s
+                ):
+                    last[sysid] = self.sim_now(sysid)
+                    self._send(sysid, build(sysid))
+            if each is not None:
+                each()
+
+        step()
+        if not self._wait(lambda: all(ok(self.trackers[s]) for s in self.active), sim_timeout, step):
+            failed = [s for s in self.active if not ok(self.trackers[s])]
+            reasons = "; ".join(
+                f"{s}: {self.trackers[s].status_texts[-1] if self.trackers[s].status_texts else 'no reason given'}"
+                for s in failed[:5]
+            )
+            raise FleetError(
+                f"could not {what} vehicle(s) {failed[:10]} within {sim_timeout:g} s ({reasons})"
+            )
+
+    # -- one generation --------------------------------------------------------------------------
+
+    def fly_to(self, targets: Targets) -> FlightReport:
+        positions = np.asarray(targets.positions, dtype=float)
+        lat, lon, _ = to_geodetic(self.origin, positions[:, 0], positions[:, 1], 0.0)
+        flights: dict[int, _Flight] = {}
+        for k, rid in enumerate(targets.robot_ids):
+            if rid in self.lost or rid not in self.links:
+                continue
+            goal = (float(lat[k]), float(lon[k]), self.altitude[rid])
+            now = self.sim_now(rid)
+            flights[rid] = _Flight(
+                goal, (float(positions[k, 0]), float(positions[k, 1])), now, self.local_position(rid), now
+            )
+            self._send_target(rid, goal)
+        flight = self.flight
+        longest = flight.arrival_timeout_s + flight.dwell_s + 30.0
+
+        def step() -> None:
+            for rid, f in flights.items():
+                if rid in self.lost or f.done_s is not None:
+                    continue
+                t = self.trackers[rid]
+                now = t.time_s or 0.0
+                if not f.confirmed:
+                    if t.target is not None and _close(t.target, f.goal, self.origin):
+                        f.confirmed = True
+                    elif self.sim_now(rid) - f.sent_s >= RESEND_S:
+                        f.sent_s = self.sim_now(rid)
+                        self._send_target(rid, f.goal)
+                if f.arrived_s is None:
+                    here = self.local_position(rid)
+                    if f.confirmed and math.dist(here, f.goal_local) <= flight.arrival_tolerance:
+                        f.arrived_s = now
+                    elif now - f.start_s > flight.arrival_timeout_s:
+                        f.arrived_s, f.timed_out = now, True
+                        self.events(f"vehicle {rid}: no arrival within {flight.arrival_timeout_s:g} s")
+                elif (
+                    now >= f.arrived_s + flight.dwell_s
+                    and len(t.gas_since(f.arrived_s)) >= flight.samples_per_nest
+                ):
+                    f.done_s = now
+
+        def finished() -> bool:
+            return all(f.done_s is not None or rid in self.lost for rid, f in flights.items())
+
+        self._wait(finished, longest, step)
+        done = [rid for rid, f in flights.items() if f.done_s is not None and rid not in self.lost]
+        report_pos = np.array([self.local_position(rid) for rid in done], dtype=float).reshape(-1, 2)
+        readings = np.array(
+            [
+                np.mean(self.trackers[rid].gas_since(flights[rid].arrived_s)[-flight.samples_per_nest :])
+                for rid in done
+            ],
+            dtype=float,
+        )
+        distances = np.array([math.dist(flights[rid].start_local, p) for rid, p in zip(done, report_pos)])
+        elapsed = max((flights[rid].done_s - flights[rid].start_s for rid in done), default=0.0)
+        return FlightReport(tuple(done), report_pos, readings, distances, float(elapsed))
+
+    def _send_target(self, sysid: int, goal: tuple[float, float, float]) -> None:
+        time_ms = int((self.trackers[sysid].time_s or 0.0) * 1000)
+        self._send(sysid, protocol.position_target(sysid, time_ms, *goal))
+
+    # -- the end ---------------------------------------------------------------------------------
+
+    def close(self, land_timeout_s: float = 600.0) -> None:
+        """Send every reachable vehicle home (RTL), wait until each has landed and disarmed."""
+        try:
+            reachable = [s for s in self.active if self.trackers[s].armed]
+            if reachable:
+                self.events(f"returning {len(reachable)} vehicle(s) to launch")
+                try:
+                    self._command_until(
+                        "return",
+                        lambda s: protocol.set_mode(s, protocol.RTL),
+                        lambda t: not t.armed or t.custom_mode == protocol.RTL,
+                        30.0,
+                    )
+                    self._wait(lambda: all(not self.trackers[s].armed for s in self.active), land_timeout_s)
+                except FleetError as exc:
+                    self.events(str(exc))
+        finally:
+            self._close_links()
+
+    def _close_links(self) -> None:
+        for link in self.links.values():
+            link.close()
+
+
+def _close(
+    reported: tuple[float, float, float | None], sent: tuple[float, float, float], origin: GeoPoint
+) -> bool:
+    """Whether the vehicle's reported target is the one sent, within the confirmation tolerance."""
+    metres_per_degree = 111_320.0
+    dn = (reported[0] - sent[0]) * metres_per_degree
+    de = (reported[1] - sent[1]) * metres_per_degree * math.cos(math.radians(origin.latitude))
+    altitude_ok = reported[2] is None or abs(reported[2] - sent[2]) <= 0.5
+    return math.hypot(dn, de) <= CONFIRM_TOLERANCE_M and altitude_ok

@@ -1,0 +1,72 @@
+"""One pymavlink connection per vehicle, and polling many of them at once."""
+
+from __future__ import annotations
+
+import select
+from collections.abc import Iterable
+
+import planner.mavlink  # noqa: F401  (MAVLink 2 before pymavlink is imported)
+from planner.mavlink.protocol import GCS_COMPONENT, Message
+from pymavlink import mavutil
+
+MAX_MESSAGES_PER_POLL = 500
+"""Bound on what one poll reads from one link, so one flooded link cannot starve the others."""
+
+
+class LinkError(RuntimeError):
+    """A connection string that cannot be opened; the message says which and why."""
+
+
+class Link:
+    """A vehicle's link: send messages, drain what has arrived. Counts what crossed it."""
+
+    def __init__(self, connection: str, gcs_sysid: int) -> None:
+        self.connection = connection
+        try:
+            self.conn = mavutil.mavlink_connection(
+                connection, source_system=gcs_sysid, source_component=GCS_COMPONENT, autoreconnect=True
+            )
+        except (OSError, ValueError) as exc:
+            raise LinkError(f"cannot open {connection!r}: {exc}") from None
+        self.sent = 0
+        self.bad = 0
+
+    def send(self, msg: Message) -> None:
+        try:
+            self.conn.mav.send(msg)
+            self.sent += 1
+        except OSError:
+            pass  # a udpin link that has not heard its vehicle yet has nowhere to send
+
+    def receive(self) -> list[Message]:
+        out: list[Message] = []
+        for _ in range(MAX_MESSAGES_PER_POLL):
+            try:
+                msg = self.conn.recv_msg()
+            except (OSError, ValueError):
+                self.bad += 1
+                continue
+            if msg is None:
+                break
+            if msg.get_type() == "BAD_DATA":
+                self.bad += 1
+                continue
+            out.append(msg)
+        return out
+
+    def fileno(self) -> int | None:
+        fd = getattr(self.conn, "fd", None)
+        return fd if isinstance(fd, int) and fd >= 0 else None
+
+    def close(self) -> None:
+        try:
+            self.conn.close()
+        except OSError:
+            pass
+
+
+def wait_readable(links: Iterable[Link], timeout: float) -> None:
+    """Block up to ``timeout`` wall seconds until some link has data (or return at once)."""
+    fds = [fd for fd in (link.fileno() for link in links) if fd is not None]
+    if fds:
+        select.select(fds, [], [], timeout)

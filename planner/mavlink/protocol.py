@@ -1,0 +1,91 @@
+"""The messages the ground station sends, built as ArduCopter 4.x expects them (no I/O here)."""
+
+from __future__ import annotations
+
+import planner.mavlink  # noqa: F401  (MAVLink 2 before pymavlink is imported)
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+Message = mav.MAVLink_message
+
+GUIDED = 4
+RTL = 6
+LAND = 9
+POSITION_ONLY = 3576
+"""type_mask: ignore velocity, acceleration, yaw and yaw rate (ArduCopter's position-only target)."""
+AUTOPILOT_COMPONENT = 1
+GCS_COMPONENT = mav.MAV_COMP_ID_MISSIONPLANNER
+
+STREAMS_HZ = {
+    mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 4.0,
+    mav.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT: 2.0,
+    mav.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
+    mav.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
+}
+"""What the planner asks every vehicle to stream (ArduCopter streams nothing until asked)."""
+
+
+def heartbeat() -> Message:
+    return mav.MAVLink_heartbeat_message(
+        mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, mav.MAV_STATE_ACTIVE, 3
+    )
+
+
+def command(target: int, command_id: int, *params: float, confirmation: int = 0) -> Message:
+    p = [float(x) for x in params] + [0.0] * (7 - len(params))
+    return mav.MAVLink_command_long_message(target, AUTOPILOT_COMPONENT, command_id, confirmation, *p)
+
+
+def request_streams(target: int) -> list[Message]:
+    """REQUEST_DATA_STREAM as MAVProxy sends it, then SET_MESSAGE_INTERVAL per message we need.
+
+    Both, because autopilots differ in which they honour; ArduCopter honours both.
+    """
+    out = [
+        mav.MAVLink_request_data_stream_message(
+            target, AUTOPILOT_COMPONENT, mav.MAV_DATA_STREAM_POSITION, 4, 1
+        ),
+        mav.MAVLink_request_data_stream_message(
+            target, AUTOPILOT_COMPONENT, mav.MAV_DATA_STREAM_EXTENDED_STATUS, 2, 1
+        ),
+    ]
+    for message_id, hz in STREAMS_HZ.items():
+        out.append(command(target, mav.MAV_CMD_SET_MESSAGE_INTERVAL, message_id, 1e6 / hz))
+    return out
+
+
+def change_speed(target: int, speed_m_s: float) -> Message:
+    return command(target, mav.MAV_CMD_DO_CHANGE_SPEED, 1, speed_m_s, -1)
+
+
+def set_mode(target: int, custom_mode: int) -> Message:
+    return command(target, mav.MAV_CMD_DO_SET_MODE, mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, custom_mode)
+
+
+def arm(target: int) -> Message:
+    return command(target, mav.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+
+
+def takeoff(target: int, altitude_m: float) -> Message:
+    return command(target, mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, altitude_m)
+
+
+def position_target(target: int, time_boot_ms: int, lat: float, lon: float, alt_m: float) -> Message:
+    """SET_POSITION_TARGET_GLOBAL_INT in MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, position only."""
+    return mav.MAVLink_set_position_target_global_int_message(
+        time_boot_ms & 0xFFFFFFFF,
+        target,
+        AUTOPILOT_COMPONENT,
+        mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        POSITION_ONLY,
+        round(lat * 1e7),
+        round(lon * 1e7),
+        alt_m,
+        0,
+        0,
+        0,
+        0,
+        0,
+        0,
+        0,
+        0,
+    )

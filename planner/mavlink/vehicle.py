@@ -1,0 +1,118 @@
+"""What the ground station knows of one vehicle, updated from its messages (no I/O, no clock).
+
+The caller passes the wall-clock time of reception; simulated time is the vehicle's own
+``time_boot_ms``, so with a sped-up mock every duration here is in the vehicle's seconds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from planner.mavlink.protocol import GUIDED, Message, mav
+
+
+@dataclass
+class GasSample:
+    time_s: float
+    value: float
+
+
+@dataclass
+class VehicleTracker:
+    sysid: int
+    gas_name: str = "GAS"
+    last_heard_wall: float | None = None
+    last_heartbeat_wall: float | None = None
+    heartbeat_gap_wall: float | None = None
+    """Smoothed wall-clock interval between heartbeats (a sped-up mock may cap its rate)."""
+    custom_mode: int | None = None
+    armed: bool = False
+    system_status: int | None = None
+    time_s: float | None = None
+    """The vehicle's clock (time_boot_ms / 1000) at its latest message that carries one."""
+    lat: float | None = None
+    lon: float | None = None
+    alt_amsl: float | None = None
+    relative_alt: float | None = None
+    target: tuple[float, float, float | None] | None = None
+    """The vehicle's current guided target from POSITION_TARGET_GLOBAL_INT: (lat, lon, altitude
+    above home); the altitude is None when the frame is one we cannot relate to home (terrain)."""
+    gas: list[GasSample] = field(default_factory=list)
+    acks: dict[int, int] = field(default_factory=dict)
+    """Latest COMMAND_ACK result per command id."""
+    status_texts: list[str] = field(default_factory=list)
+    received: int = 0
+    foreign: int = 0
+
+    def handle(self, msg: Message, wall: float) -> None:
+        if msg.get_srcSystem() != self.sysid:
+            self.foreign += 1
+            return
+        self.received += 1
+        self.last_heard_wall = wall
+        kind = msg.get_type()
+        if kind == "HEARTBEAT":
+            if msg.get_srcComponent() != 1 or msg.type == mav.MAV_TYPE_GCS:
+                return
+            if self.last_heartbeat_wall is not None:
+                gap = wall - self.last_heartbeat_wall
+                self.heartbeat_gap_wall = (
+                    gap if self.heartbeat_gap_wall is None else 0.8 * self.heartbeat_gap_wall + 0.2 * gap
+                )
+            self.last_heartbeat_wall = wall
+            self.custom_mode = msg.custom_mode
+            self.armed = bool(msg.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
+            self.system_status = msg.system_status
+        elif kind == "GLOBAL_POSITION_INT":
+            self.time_s = msg.time_boot_ms / 1000.0
+            self.lat, self.lon = msg.lat / 1e7, msg.lon / 1e7
+            self.alt_amsl, self.relative_alt = msg.alt / 1000.0, msg.relative_alt / 1000.0
+        elif kind == "POSITION_TARGET_GLOBAL_INT":
+            self.time_s = max(self.time_s or 0.0, msg.time_boot_ms / 1000.0)
+            self.target = (
+                msg.lat_int / 1e7,
+                msg.lon_int / 1e7,
+                self._relative(msg.coordinate_frame, msg.alt),
+            )
+        elif kind == "NAMED_VALUE_FLOAT":
+            if _name(msg.name) == self.gas_name:
+                self.gas.append(GasSample(msg.time_boot_ms / 1000.0, float(msg.value)))
+                del self.gas[:-256]
+        elif kind == "COMMAND_ACK":
+            self.acks[msg.command] = msg.result
+        elif kind == "STATUSTEXT":
+            self.status_texts.append(_name(msg.text))
+            del self.status_texts[:-50]
+        elif kind == "SYSTEM_TIME":
+            self.time_s = max(self.time_s or 0.0, msg.time_boot_ms / 1000.0)
+
+    def _relative(self, frame: int, alt: float) -> float | None:
+        """ArduCopter reports its target in MAV_FRAME_GLOBAL (AMSL) whatever frame it was sent in."""
+        if frame in (mav.MAV_FRAME_GLOBAL_RELATIVE_ALT, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
+            return float(alt)
+        if frame in (mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_INT) and self.home_amsl is not None:
+            return float(alt) - self.home_amsl
+        return None
+
+    @property
+    def home_amsl(self) -> float | None:
+        if self.alt_amsl is None or self.relative_alt is None:
+            return None
+        return self.alt_amsl - self.relative_alt
+
+    @property
+    def guided(self) -> bool:
+        return self.custom_mode == GUIDED
+
+    @property
+    def has_position(self) -> bool:
+        return self.lat is not None
+
+    def gas_since(self, time_s: float) -> list[float]:
+        return [s.value for s in self.gas if s.time_s >= time_s]
+
+
+def _name(value: str | bytes) -> str:
+    if isinstance(value, bytes):
+        value = value.decode("ascii", "replace")
+    return value.split("\x00", 1)[0]
