@@ -179,6 +179,10 @@ class MavlinkFleet:
     def fleet_clock(self) -> float:
         return max((self.sim_now(s) for s in self.active), default=0.0)
 
+    def _last_text(self, sysid: int) -> str:
+        texts = self.trackers[sysid].status_texts
+        return texts[-1] if texts else "no reason given"
+
     def local_position(self, sysid: int) -> tuple[float, float]:
         t = self.trackers[sysid]
         e, n, _ = to_local(self.origin, t.lat, t.lon, t.alt_amsl)
@@ -194,11 +198,11 @@ class MavlinkFleet:
             self.pump()
             wall = time.monotonic()
             for sysid, t in self.trackers.items():
-                if t.last_heartbeat_wall is not None and not t.has_position:
-                    if wall - requested.get(sysid, -math.inf) > 1.0:
-                        requested[sysid] = wall
-                        for msg in protocol.request_streams(sysid):
-                            self._send(sysid, msg)
+                waiting = t.last_heartbeat_wall is not None and not t.has_position
+                if waiting and wall - requested.get(sysid, -math.inf) > 1.0:
+                    requested[sysid] = wall
+                    for msg in protocol.request_streams(sysid):
+                        self._send(sysid, msg)
             missing = [s for s, t in self.trackers.items() if not t.has_position]
             if not missing:
                 return
@@ -262,10 +266,7 @@ class MavlinkFleet:
         budget = self.gs.arm_timeout_s + 120.0
         if not self._wait(lambda: all(stage[s] == "up" for s in self.active), budget, step):
             failed = [s for s in self.active if stage[s] != "up"]
-            reasons = "; ".join(
-                f"{s} at {stage[s]}: {self.trackers[s].status_texts[-1] if self.trackers[s].status_texts else '-'}"
-                for s in failed[:5]
-            )
+            reasons = "; ".join(f"{s} at {stage[s]}: {self._last_text(s)}" for s in failed[:5])
             raise FleetError(f"vehicle(s) {failed[:10]} not airborne within {budget:g} s ({reasons})")
 
     def _command_until(
@@ -293,10 +294,7 @@ class MavlinkFleet:
         step()
         if not self._wait(lambda: all(ok(self.trackers[s]) for s in self.active), sim_timeout, step):
             failed = [s for s in self.active if not ok(self.trackers[s])]
-            reasons = "; ".join(
-                f"{s}: {self.trackers[s].status_texts[-1] if self.trackers[s].status_texts else 'no reason given'}"
-                for s in failed[:5]
-            )
+            reasons = "; ".join(f"{s}: {self._last_text(s)}" for s in failed[:5])
             raise FleetError(
                 f"could not {what} vehicle(s) {failed[:10]} within {sim_timeout:g} s ({reasons})"
             )
@@ -357,7 +355,9 @@ class MavlinkFleet:
             ],
             dtype=float,
         )
-        distances = np.array([math.dist(flights[rid].start_local, p) for rid, p in zip(done, report_pos)])
+        distances = np.array(
+            [math.dist(flights[rid].start_local, p) for rid, p in zip(done, report_pos, strict=True)]
+        )
         elapsed = max((flights[rid].done_s - flights[rid].start_s for rid in done), default=0.0)
         return FlightReport(tuple(done), report_pos, readings, distances, float(elapsed))
 

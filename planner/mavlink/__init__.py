@@ -1,6 +1,7 @@
 """The MAVLink layer: turns targets into messages and messages into readings.
 
-MAVLink 2 is selected here, before pymavlink's mavutil is first imported anywhere in the planner.
+This package is imported before any of its modules, so setting MAVLINK20 here selects MAVLink 2
+for pymavlink's mavutil in all of them.
 """
 
 import os

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import contextlib
 import select
 from collections.abc import Iterable
 
-import planner.mavlink  # noqa: F401  (MAVLink 2 before pymavlink is imported)
-from planner.mavlink.protocol import GCS_COMPONENT, Message
 from pymavlink import mavutil
+
+from planner.mavlink.protocol import GCS_COMPONENT, Message
 
 MAX_MESSAGES_PER_POLL = 500
 """Bound on what one poll reads from one link, so one flooded link cannot starve the others."""
@@ -59,10 +60,8 @@ class Link:
         return fd if isinstance(fd, int) and fd >= 0 else None
 
     def close(self) -> None:
-        try:
+        with contextlib.suppress(OSError):
             self.conn.close()
-        except OSError:
-            pass
 
 
 def wait_readable(links: Iterable[Link], timeout: float) -> None:

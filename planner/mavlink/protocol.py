@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import planner.mavlink  # noqa: F401  (MAVLink 2 before pymavlink is imported)
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 Message = mav.MAVLink_message
