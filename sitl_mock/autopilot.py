@@ -29,6 +29,8 @@ FORCE_MAGIC = 21196
 """param2 of COMPONENT_ARM_DISARM that skips the checks, as in ArduPilot."""
 VERSION = (4, 6, 0)
 CAPABILITIES = 0xFBEF
+MAX_SPEED = 20.0
+"""Largest speed DO_CHANGE_SPEED, DO_REPOSITION or a speed parameter accepts, m/s."""
 POSITION_TARGET_TYPEMASK = 65016
 """What ArduCopter puts in POSITION_TARGET_GLOBAL_INT: position valid, everything else ignored."""
 
@@ -110,6 +112,7 @@ class Param:
     type: ParamType
     minimum: float = -math.inf
     """PARAM_SET below this is refused with PARAM_ERROR VALUE_OUT_OF_RANGE."""
+    maximum: float = math.inf
     read_only: bool = False
 
 
@@ -216,14 +219,14 @@ class Autopilot:
         table = {
             "MAV_SYSID": Param(c.sysid, i16, 1, read_only=True),
             "MAV_GCS_SYSID": Param(255, i16, 1),
-            "WP_SPD": Param(cc.max_speed, f, 0.01),
-            "WP_SPD_UP": Param(cc.climb_rate, f, 0.01),
-            "WP_SPD_DN": Param(cc.descent_rate, f, 0.01),
+            "WP_SPD": Param(cc.max_speed, f, 0.01, MAX_SPEED),
+            "WP_SPD_UP": Param(cc.climb_rate, f, 0.01, MAX_SPEED),
+            "WP_SPD_DN": Param(cc.descent_rate, f, 0.01, MAX_SPEED),
             "WP_RADIUS_M": Param(c.wp_radius_m, f, 0.05),
-            "LAND_SPD_MS": Param(cc.land_speed, f, 0.01),
+            "LAND_SPD_MS": Param(cc.land_speed, f, 0.01, MAX_SPEED),
             "LAND_ALT_LOW_M": Param(cc.land_alt_low, f, 0),
             "RTL_ALT_M": Param(c.rtl_alt_m, f, 0),
-            "DISARM_DELAY": Param(c.disarm_delay_s, i8, 0),
+            "DISARM_DELAY": Param(c.disarm_delay_s, i8, 0, 127),
             "GUID_TIMEOUT": Param(c.guided_timeout_s, f, 0.1),
             "ARMING_SKIPCHK": Param(0, i32),
             "FS_GCS_ENABLE": Param(0, i8),
@@ -232,7 +235,7 @@ class Autopilot:
             "BATT_CAPACITY": Param(cc.battery_capacity_mah, i32, 0),
             "BATT_LOW_VOLT": Param(c.battery_low_volt, f, 0),
             "BATT_FS_LOW_ACT": Param(c.battery_fs_action, i8, 0),
-            "GAS_RATE_HZ": Param(c.gas.rate_hz, f, 0),
+            "GAS_RATE_HZ": Param(c.gas.rate_hz, f, 0, 1000),
             "GAS_LAG_S": Param(c.gas.lag_s, f, 0),
         }
         return table
@@ -256,6 +259,10 @@ class Autopilot:
             self.copter.set_speeds(up=v)
         elif name == "WP_SPD_DN":
             self.copter.set_speeds(down=v)
+        elif name == "LAND_SPD_MS":
+            self.copter.land_speed = v
+        elif name == "LAND_ALT_LOW_M":
+            self.copter.land_alt_low = v
         elif name == "GAS_RATE_HZ":
             self._next_gas = 0.0
             self._next_event = 0.0
@@ -565,7 +572,7 @@ class Autopilot:
     def _command(self, command: int, p: tuple[float, ...], frame: int, is_int: bool) -> int:
         R = mavlink2
         if command == R.MAV_CMD_COMPONENT_ARM_DISARM:
-            force = round(p[1]) == FORCE_MAGIC
+            force = _i(p[1]) == FORCE_MAGIC
             if p[0] == 1:
                 result, why = self._arm(force)
                 if why:
@@ -578,9 +585,9 @@ class Autopilot:
                 return R.MAV_RESULT_ACCEPTED
             return R.MAV_RESULT_FAILED
         if command == R.MAV_CMD_DO_SET_MODE:
-            if not int(p[0]) & R.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            if not _i(p[0]) & R.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
                 return R.MAV_RESULT_FAILED
-            return R.MAV_RESULT_ACCEPTED if self._set_mode(int(p[1])) else R.MAV_RESULT_FAILED
+            return R.MAV_RESULT_ACCEPTED if self._set_mode(_i(p[1])) else R.MAV_RESULT_FAILED
         if command == R.MAV_CMD_NAV_TAKEOFF:
             return self._takeoff(p[6])
         if command == R.MAV_CMD_NAV_RETURN_TO_LAUNCH:
@@ -588,27 +595,30 @@ class Autopilot:
         if command == R.MAV_CMD_NAV_LAND:
             return R.MAV_RESULT_ACCEPTED if self._set_mode(Mode.LAND) else R.MAV_RESULT_FAILED
         if command == R.MAV_CMD_DO_CHANGE_SPEED:
-            if int(p[0]) in (0, 1) and p[1] > 0:
-                self.copter.set_speeds(horizontal=p[1])
-            elif int(p[0]) == 2 and p[1] > 0:
-                self.copter.set_speeds(up=p[1])
-            elif int(p[0]) == 3 and p[1] > 0:
-                self.copter.set_speeds(down=p[1])
+            kind, speed = _i(p[0]), p[1]
+            if not 0 < speed <= MAX_SPEED:
+                return R.MAV_RESULT_FAILED
+            if kind in (0, 1):
+                self.copter.set_speeds(horizontal=speed)
+            elif kind == 2:
+                self.copter.set_speeds(up=speed)
+            elif kind == 3:
+                self.copter.set_speeds(down=speed)
             else:
                 return R.MAV_RESULT_FAILED
             return R.MAV_RESULT_ACCEPTED
         if command == R.MAV_CMD_DO_REPOSITION:
             return self._reposition(p, frame if is_int else R.MAV_FRAME_GLOBAL_RELATIVE_ALT)
         if command == R.MAV_CMD_SET_MESSAGE_INTERVAL:
-            return self._set_interval(int(p[0]), p[1])
+            return self._set_interval(_i(p[0]), p[1])
         if command == R.MAV_CMD_GET_MESSAGE_INTERVAL:
-            msg_id = int(p[0])
+            msg_id = _i(p[0])
             interval = self._intervals.get(msg_id, -1.0)
             us = int(interval * 1e6) if interval > 0 else (0 if msg_id in self._streamable else -1)
             self._outbox.append(R.MAVLink_message_interval_message(msg_id, us))
             return R.MAV_RESULT_ACCEPTED
         if command == R.MAV_CMD_REQUEST_MESSAGE:
-            return self._request_message(int(p[0]))
+            return self._request_message(_i(p[0]))
         if command == R.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             return self._request_message(R.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
         if command == R.MAV_CMD_GET_HOME_POSITION:
@@ -618,11 +628,11 @@ class Autopilot:
     def _reposition(self, p: tuple[float, ...], frame: int) -> int:
         R = mavlink2
         if self.mode != Mode.GUIDED:
-            if not int(p[1]) & R.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE:
+            if not _i(p[1]) & R.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE:
                 return R.MAV_RESULT_DENIED
             if not self._set_mode(Mode.GUIDED):
                 return R.MAV_RESULT_FAILED
-        if p[0] > 0:
+        if 0 < p[0] <= MAX_SPEED:
             self.copter.set_speeds(horizontal=p[0])
         c = self.copter
         here = self.home.to_geodetic(*c.pos)
@@ -631,12 +641,14 @@ class Autopilot:
         e, n, u = self._global_to_local(frame, lat, lon, p[6])
         if not math.isfinite(p[6]):
             u = c.pos[2]
-        if self._guided_ok():
+        if self._guided_ok() and _finite(e, n, u):
             c.goto(e, n, u)
         return R.MAV_RESULT_ACCEPTED
 
     def _set_interval(self, msg_id: int, interval_us: float) -> int:
         R = mavlink2
+        if not math.isfinite(interval_us):
+            return R.MAV_RESULT_DENIED
         if msg_id not in self._streamable:
             self._text(R.MAV_SEVERITY_INFO, f"No ap_message for mavlink id ({msg_id})")
             return R.MAV_RESULT_DENIED
@@ -719,8 +731,9 @@ class Autopilot:
         vel_ignored = type_mask & 0b111000 == 0b111000
         c = self.copter
         if not pos_ignored:
-            c.goto(*pos)
-        elif not vel_ignored:
+            if _finite(*pos):  # ArduCopter drops NaN/inf targets too
+                c.goto(*pos)
+        elif not vel_ignored and _finite(*vel):
             c.fly_velocity(*vel)
             self._velocity_since = self.time_s
 
@@ -733,6 +746,8 @@ class Autopilot:
             return [self._mission_ack(msg, R.MAV_MISSION_ERROR)]
         scale = 1e-7 if msg.get_type() == "MISSION_ITEM_INT" else 1.0
         e, n, u = self._global_to_local(msg.frame, msg.x * scale, msg.y * scale, msg.z)
+        if not _finite(e, n, u):
+            return [self._mission_ack(msg, R.MAV_MISSION_INVALID)]
         if self._guided_ok():
             self.copter.goto(e, n, u)
         return [self._mission_ack(msg, R.MAV_MISSION_ACCEPTED)]
@@ -788,7 +803,7 @@ class Autopilot:
                 self._param_value(name),
             ]
         value = float(msg.param_value)
-        if not math.isfinite(value) or value < p.minimum:
+        if not math.isfinite(value) or not p.minimum <= value <= p.maximum:
             return [
                 self._param_error(msg, name, -1, mavlink2.MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE),
                 self._param_value(name),
@@ -1053,6 +1068,15 @@ class Autopilot:
         e, n = self.home_enu[0] + self.copter.pos[0], self.home_enu[1] + self.copter.pos[1]
         value = self.sensor.read(e, n, self.time_s, self.param("GAS_LAG_S"))
         return self.gas_encoder.encode(self._time_ms(), value)
+
+
+def _i(x: float) -> int:
+    """A command parameter as an integer; NaN and infinity become 0, which every check refuses."""
+    return int(x) if math.isfinite(x) else 0
+
+
+def _finite(*values: float) -> bool:
+    return all(math.isfinite(v) for v in values)
 
 
 def _next(interval: float, phase: float, now: float) -> float:

@@ -87,6 +87,8 @@ class Copter:
         "config",
         "cruise_steps",
         "goal",
+        "land_alt_low",
+        "land_speed",
         "landed",
         "motors",
         "pos",
@@ -110,6 +112,8 @@ class Copter:
         self.speed = config.max_speed
         self.speed_up = config.climb_rate
         self.speed_dn = config.descent_rate
+        self.land_speed = config.land_speed
+        self.land_alt_low = config.land_alt_low
         self.battery = 1.0
         self.touchdowns = 0
         self.cruise_steps = 0
@@ -255,7 +259,7 @@ class Copter:
         else:
             ve = vn = 0.0
         if goal == Goal.LAND:
-            return ve, vn, -(self.speed_dn if p[2] > cfg.land_alt_low else cfg.land_speed)
+            return ve, vn, -(self.speed_dn if p[2] > self.land_alt_low else self.land_speed)
         if goal == Goal.SINK:
             return ve, vn, -cfg.climb_rate
         du = t[2] - p[2]

@@ -270,8 +270,16 @@ class Link:
         chunks = self._read(ready)
         out: list[mavlink2.MAVLink_message] = []
         f = self.faults
+        datagrams = self.spec.kind != "tcpin"
         for chunk in chunks:
             msgs = self._parser.parse_buffer(chunk) or []
+            if datagrams and self._parser.buf_len() > 0:
+                # a MAVLink frame never spans UDP datagrams: drop a truncated tail rather than let it
+                # swallow the start of the next datagram (pymavlink's parser is a byte stream)
+                self.stats.bad += 1
+                self._parser.buf = bytearray()
+                self._parser.buf_index = 0
+                self._parser.expected_length = mavlink2.HEADER_LEN_V1 + 2
             for msg in msgs:
                 if msg.get_type() == "BAD_DATA":
                     self.stats.bad += 1

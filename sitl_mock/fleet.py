@@ -68,6 +68,8 @@ class LoopStats:
     busy_s: float = 0.0
     started_wall: float = 0.0
     messages_in: int = 0
+    handler_errors: int = 0
+    """Messages whose handling raised; the message is dropped, the vehicle carries on."""
 
 
 class Vehicle:
@@ -116,6 +118,7 @@ class Fleet:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.error: BaseException | None = None
+        self.last_handler_error: Exception | None = None
         floor = config.speedup / config.max_wall_rate_hz if config.max_wall_rate_hz > 0 else 0.0
         seeds = np.random.SeedSequence(config.seed).spawn(len(specs))
         self.vehicles: dict[int, Vehicle] = {}
@@ -190,7 +193,7 @@ class Fleet:
                     if v.killed:
                         continue
                     for msg in v.link.release(now):
-                        v.link.send(v.autopilot.handle(msg, now), now)
+                        self._handle(v, msg, now)
                     v.link.send(v.autopilot.tick(now), now)
             self.stats.busy_s += time.monotonic() - start
             events = self._selector.select(timeout)
@@ -205,10 +208,20 @@ class Fleet:
                         continue
                     self.stats.messages_in += len(msgs)
                     for msg in msgs:
-                        v.link.send(v.autopilot.handle(msg, now), now)
+                        self._handle(v, msg, now)
                 self.stats.iterations += 1
                 self._stepped.notify_all()
             self.stats.busy_s += time.monotonic() - start
+
+    def _handle(self, v: Vehicle, msg: object, now: float) -> None:
+        """One incoming message; a malformed one that still trips the autopilot is counted, not fatal."""
+        try:
+            replies = v.autopilot.handle(msg, now)  # type: ignore[arg-type]
+        except Exception as exc:  # a real autopilot does not reboot on a bad packet either
+            self.stats.handler_errors += 1
+            self.last_handler_error = exc
+            return
+        v.link.send(replies, now)
 
     def wait_until(self, predicate: Callable[[Fleet], bool], timeout_s: float) -> bool:
         """Block until ``predicate(fleet)`` holds after a loop iteration, or ``timeout_s`` wall seconds.

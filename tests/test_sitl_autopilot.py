@@ -658,3 +658,38 @@ def test_repeated_guided_keeps_the_target_and_an_empty_battery_stops_the_motors(
     sim.run(sim.t + 3)
     assert not ap.armed and ap.copter.landed
     assert any(sev == R.MAV_SEVERITY_EMERGENCY for sev, _ in sim.texts())
+
+
+def test_nan_and_infinite_inputs_are_refused_not_fatal() -> None:
+    ap = make()
+    sim = Sim(ap)
+    sim.guided_armed_in_air(5.0)
+    nan, inf = float("nan"), float("inf")
+    assert sim.command(R.MAV_CMD_DO_SET_MODE, nan, nan) == R.MAV_RESULT_FAILED
+    assert sim.command(R.MAV_CMD_DO_CHANGE_SPEED, 1, inf) == R.MAV_RESULT_FAILED
+    assert sim.command(R.MAV_CMD_DO_CHANGE_SPEED, nan, 2.0) == R.MAV_RESULT_ACCEPTED  # type 0: ground
+    assert sim.command(R.MAV_CMD_COMPONENT_ARM_DISARM, nan, nan) == R.MAV_RESULT_FAILED
+    assert sim.command(R.MAV_CMD_SET_MESSAGE_INTERVAL, 33, nan) == R.MAV_RESULT_DENIED
+    assert sim.command(R.MAV_CMD_REQUEST_MESSAGE, inf) == R.MAV_RESULT_FAILED
+    assert sim.send(local_target(nan, 1.0, -5.0)) == []
+    sim.send(
+        R.MAVLink_set_position_target_local_ned_message(
+            0, 1, 1, R.MAV_FRAME_LOCAL_NED, 3527, 0, 0, 0, inf, 0, 0, 0, 0, 0, 0, 0
+        )
+    )
+    bad = sim.send(R.MAVLink_param_set_message(1, 1, b"WP_SPD", 1e30, R.MAV_PARAM_TYPE_REAL32))
+    assert bad[0].get_type() == "PARAM_ERROR"
+    sim.run(sim.t + 5)
+    assert all(math.isfinite(v) for v in ap.copter.pos + ap.copter.vel)
+    assert ap.armed and ap.mode == Mode.GUIDED
+
+
+def test_land_parameters_change_the_descent() -> None:
+    ap = make()
+    sim = Sim(ap)
+    sim.guided_armed_in_air(6.0)
+    sim.send(R.MAVLink_param_set_message(1, 1, b"LAND_SPD_MS", 0.25, R.MAV_PARAM_TYPE_REAL32))
+    sim.send(R.MAVLink_param_set_message(1, 1, b"LAND_ALT_LOW_M", 8.0, R.MAV_PARAM_TYPE_REAL32))
+    sim.command(R.MAV_CMD_NAV_LAND)
+    sim.run(sim.t + 3)
+    assert ap.copter.vel[2] == pytest.approx(-0.25, abs=1e-6)

@@ -64,6 +64,7 @@ def link() -> Iterator[tuple[mavutil.mavfile, Fleet]]:
         fleet.stop()
         gcs.close()
     assert fleet.error is None
+    assert fleet.stats.handler_errors == 0, fleet.last_handler_error
 
 
 def wait_booted(gcs: mavutil.mavfile) -> None:
@@ -349,6 +350,18 @@ def test_incoming_drops_lose_commands() -> None:
             assert command(gcs, R.MAV_CMD_DO_SET_MODE, 1, Mode.GUIDED) == R.MAV_RESULT_ACCEPTED
     finally:
         gcs.close()
+
+
+def test_garbage_on_the_wire_is_skipped(link: tuple[mavutil.mavfile, Fleet]) -> None:
+    gcs, fleet = link
+    rng = np.random.default_rng(11)
+    vehicle = ("127.0.0.1", fleet.address(1)[1])
+    for _ in range(50):
+        gcs.port.sendto(rng.integers(0, 256, 300, dtype=np.uint8).tobytes(), vehicle)
+    gcs.port.sendto(bytes([0xFD, 9, 0, 0, 1]), vehicle)  # a truncated MAVLink 2 header
+    assert command(gcs, R.MAV_CMD_DO_SET_MODE, 1, Mode.GUIDED) == R.MAV_RESULT_ACCEPTED
+    assert fleet.error is None and fleet.running
+    assert fleet.vehicles[1].link.stats.bad > 0  # the parser saw it and skipped it
 
 
 def test_speedup_clock_tracks_wall_time() -> None:
