@@ -12,6 +12,7 @@ from typing import NoReturn
 from planner.mission import MissionError, load_mission
 from sitl_mock.autopilot import AutopilotConfig
 from sitl_mock.dynamics import CopterConfig
+from sitl_mock.endpoint import Faults
 from sitl_mock.fleet import DEFAULT_CONNECT, FleetConfig, fleet_from_mission
 from sitl_mock.sensor import GasConfig
 
@@ -49,6 +50,10 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--gas-lag", type=float, default=0.0, help="sensor time constant, simulated s (default 0)")
     p.add_argument("--gps-noise", type=float, default=0.0, help="GPS position noise, m (default 0)")
     p.add_argument("--home-spacing", type=float, default=3.0, help="metres between homes (default 3)")
+    p.add_argument("--drop-in", type=float, default=0.0, help="fraction of incoming messages lost (fault)")
+    p.add_argument("--drop-out", type=float, default=0.0, help="fraction of outgoing messages lost (fault)")
+    p.add_argument("--delay", type=float, default=0.0, help="extra latency each way, simulated s (fault)")
+    p.add_argument("--duplicate", type=float, default=0.0, help="fraction of outgoing messages sent twice")
     p.add_argument("--duration", type=float, default=None, help="stop after this many wall seconds")
     return p
 
@@ -66,6 +71,9 @@ def main(argv: list[str] | None = None) -> int:
             speedup=args.speedup, max_wall_rate_hz=args.max_rate, seed=args.seed, autopilot=autopilot
         )
         gas = GasConfig(name=args.gas_name, rate_hz=args.gas_rate, lag_s=args.gas_lag)
+        faults = Faults(
+            drop_in=args.drop_in, drop_out=args.drop_out, delay_s=args.delay, duplicate=args.duplicate
+        )
         fleet = fleet_from_mission(
             mission,
             args.count,
@@ -83,6 +91,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"sitl-mock: error: cannot open a vehicle link: {exc}", file=sys.stderr)
         return 2
 
+    for sysid in fleet.vehicles:
+        fleet.set_faults(sysid, faults)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())

@@ -458,6 +458,8 @@ def test_link_template_arithmetic_only() -> None:
         (["--mission", str(MISSION_PATH), "--sysid-base", "250", "--count", "10"], "do not fit"),
         (["--mission", str(MISSION_PATH), "--gas-name", "ELEVENCHARS"], "10 ASCII"),
         (["--count", "two"], "invalid int value"),
+        (["--mission", str(MISSION_PATH), "--drop-out", "1.5"], "fraction in [0, 1]"),
+        (["--mission", str(MISSION_PATH), "--home-spacing", "0"], "home spacing"),
     ],
 )
 def test_cli_bad_input_is_one_line_and_exit_2(
