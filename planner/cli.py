@@ -7,6 +7,7 @@ import json
 import os
 import sys
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
 from planner import __version__
 from planner.mission import Mission, MissionError, load_mission
@@ -27,6 +28,19 @@ def _int_at_least(minimum: int) -> Callable[[str], int]:
             raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
         if value < minimum:
             raise argparse.ArgumentTypeError(f"must be at least {minimum}, got {value}")
+        return value
+
+    return parse
+
+
+def _float_above(minimum: float) -> Callable[[str], float]:
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        if not value > minimum or value != value:
+            raise argparse.ArgumentTypeError(f"must be above {minimum:g}, got {text}")
         return value
 
     return parse
@@ -65,6 +79,21 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     simulate.set_defaults(handler=_simulate)
 
+    run = commands.add_parser(
+        "run",
+        help="fly the mission over MAVLink (mock vehicles when the mission lists none)",
+        description="Connect to every vehicle of MISSION, run the search with the vehicles as the cuckoos "
+        "until a stop rule ends it, then bring every vehicle home. Without a [vehicles] section, sitl_mock "
+        "vehicles are started from the mission's [simulation] block.",
+    )
+    run.add_argument("mission", help="mission file (TOML)")
+    run.add_argument("--seed", type=_int_at_least(0), default=1, help="seed of the engine's draws (1)")
+    run.add_argument("--result", type=Path, help="write the mission's result as JSON here")
+    run.add_argument(
+        "--speedup", type=_float_above(0), help="mock vehicles' speed-up (mission's simulation.speedup)"
+    )
+    run.set_defaults(handler=_run)
+
     check = commands.add_parser(
         "check", help="validate a mission file without flying", description="Validate MISSION."
     )
@@ -99,6 +128,49 @@ def _simulate(args: argparse.Namespace, mission: Mission) -> int:
     else:
         print_summary(args.mission, args.seed, summary)
     return 0
+
+
+def _run(args: argparse.Namespace, mission: Mission) -> int:
+    from contextlib import nullcontext
+
+    from planner.field import engine_summary, fly, mock_vehicles, write_result
+    from planner.fleets.mavlink import FleetError
+    from planner.report import LiveView, print_sources
+
+    if mission.vehicles is None and mission.simulation is None:
+        print(
+            f"{args.mission}: neither [vehicles] to connect to nor [simulation] for mock vehicles",
+            file=sys.stderr,
+        )
+        return 2
+    speedup = args.speedup or (mission.simulation.speedup if mission.simulation else 1.0)
+    view = LiveView(f"{mission.site.name}: {mission.algorithm.name} CSA", mission.swarm.robots)
+    engines = []
+
+    def observe(g) -> None:  # type: ignore[no-untyped-def]
+        engine = engines[0]
+        fleet_lost = g.targets.robot_ids.__len__() - len(g.report.robot_ids)
+        view.generation(
+            g.targets.generation, g.search_time_s, len(g.report.robot_ids), fleet_lost, engine_summary(engine)
+        )
+
+    try:
+        with view:
+            if mission.vehicles is None:
+                view.event(f"starting {mission.swarm.robots} mock vehicles at speed-up {speedup:g}")
+                vehicles = mock_vehicles(args.mission, mission, args.seed, speedup)
+            else:
+                vehicles = nullcontext(list(mission.vehicle_links))
+            with vehicles as links:
+                result = fly(mission, links, args.seed, view.event, observe, engines.append)
+    except FleetError as exc:
+        print(f"planner run: error: {exc}", file=sys.stderr)
+        return 1
+    data = result.to_dict(mission)
+    print_sources(data)
+    if args.result is not None:
+        write_result(args.result, data)
+    return 0 if not result.stopped_by.startswith("error") else 1
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -50,3 +50,86 @@ def print_summary(mission: str, seed: int, s: Summary) -> None:
     table.add_row("missed sources / trial", f"{s.mean_missed_sources:.2f}")
     table.add_row("area under territories", f"{s.mean_territory_fraction:.1%}")
     Console(file=sys.stdout).print(table)
+
+
+class LiveView:
+    """What a field team watches while the swarm flies: generation, time, vehicles, sources.
+
+    On a terminal it is a rich Live panel; elsewhere (CI, a log file) events and every tenth
+    generation are printed as plain lines on stderr.
+    """
+
+    def __init__(self, title: str, vehicles: int) -> None:
+        self.console = Console(stderr=True)
+        self.title = title
+        self.vehicles = vehicles
+        self.events: list[str] = []
+        self.status = "connecting"
+        self._live = None
+
+    def __enter__(self) -> LiveView:
+        if self.console.is_terminal:
+            from rich.live import Live
+
+            self._live = Live(self._render(), console=self.console, refresh_per_second=4, transient=False)
+            self._live.__enter__()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._live is not None:
+            self._live.update(self._render())
+            self._live.__exit__(None, None, None)
+
+    def event(self, text: str) -> None:
+        self.events = [*self.events[-5:], text]
+        if self._live is None:
+            self.console.print(text, highlight=False)
+        else:
+            self._live.update(self._render())
+
+    def generation(
+        self, generation: int, mission_time_s: float, active: int, lost: int, summary: str
+    ) -> None:
+        self.status = (
+            f"generation {generation}, mission time {mission_time_s / 60:.1f} min, "
+            f"vehicles {active} active / {lost} lost, {summary}"
+        )
+        if self._live is not None:
+            self._live.update(self._render())
+        elif generation % 10 == 0:
+            self.console.print(self.status, highlight=False)
+
+    def _render(self) -> Table:
+        table = Table(title=self.title, show_header=False, expand=False)
+        table.add_column()
+        table.add_row(self.status)
+        for line in self.events:
+            table.add_row(f"[dim]{line}[/dim]")
+        return table
+
+
+def print_sources(data: dict) -> None:
+    table = Table(title=f"{data['site']}: {len(data['sources'])} sources declared ({data['stopped_by']})")
+    for column in ("#", "x (m E)", "y (m N)", "latitude", "longitude", "concentration"):
+        table.add_column(column, justify="right")
+    for k, s in enumerate(data["sources"]):
+        table.add_row(
+            str(k + 1),
+            f"{s['x']:.2f}",
+            f"{s['y']:.2f}",
+            f"{s['lat']:.7f}",
+            f"{s['lon']:.7f}",
+            f"{s['concentration']:.4g}",
+        )
+    Console(file=sys.stdout).print(table)
+    lost = ", ".join(map(str, data["vehicles_lost"])) or "none"
+    minutes = "-" if data["mission_time_s"] is None else f"{data['mission_time_s'] / 60:.1f} min"
+    verdict = (
+        ""
+        if "success" not in data
+        else f"; against the simulated sources: {'success' if data['success'] else 'FAILED'}"
+    )
+    Console(file=sys.stdout).print(
+        f"{len(data['vehicles'])} vehicles, lost: {lost}; {data['generations']} generations, "
+        f"mission time {minutes}{verdict}"
+    )

@@ -1,0 +1,178 @@
+"""``planner run``: one mission over MAVLink, from connecting the vehicles to bringing them home.
+
+With no ``[vehicles]`` in the mission, sitl_mock vehicles are started in a child process from the
+mission's ``[simulation]`` block (the embedded default), so the command works on a fresh machine.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import select
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+
+from planner import __version__
+from planner.engine import ClassicalCSA, make_engine
+from planner.experiments.montecarlo import requirement_for, trial_streams
+from planner.fleets.mavlink import FleetError, MavlinkFleet
+from planner.loop import Generation, MissionOutcome, run_mission
+from planner.mission.geo import to_geodetic
+from planner.mission.schema import Mission, VehicleLink
+from planner.world.plume import Plume
+
+
+@dataclass(frozen=True)
+class FieldResult:
+    outcome: MissionOutcome | None
+    engine: ClassicalCSA
+    fleet: MavlinkFleet
+    stopped_by: str
+
+    def to_dict(self, mission: Mission) -> dict:
+        origin = mission.site.origin
+        sources = []
+        for t in getattr(self.engine, "territories", []):
+            (x, y), reading = t.source, t.source_reading
+            lat, lon, _ = to_geodetic(origin, x, y, 0.0)
+            sources.append(
+                {
+                    "x": x,
+                    "y": y,
+                    "lat": float(lat),
+                    "lon": float(lon),
+                    "concentration": reading,
+                    "squares": len(t.squares),
+                    "generation": t.generation,
+                }
+            )
+        outcome = self.outcome
+        result = {
+            "planner_version": __version__,
+            "site": mission.site.name,
+            "algorithm": mission.algorithm.name,
+            "stopped_by": self.stopped_by,
+            "sources": sources,
+            "vehicles": sorted(self.fleet.links),
+            "vehicles_lost": sorted(self.fleet.ever_lost),
+            "generations": self.engine.generation,
+            "mission_time_s": None if outcome is None else outcome.deploy_time_s + outcome.search_time_s,
+            "search_time_s": None if outcome is None else outcome.search_time_s,
+            "distance_m": None if outcome is None else outcome.distance_m,
+            "samples": self.engine.samples,
+        }
+        if mission.simulation is not None:
+            plume = Plume(mission.simulation.sources, mission.simulation.plume)
+            result["success"] = bool(requirement_for(mission, plume)(self.engine))
+        return result
+
+
+_LOCAL_PORT = re.compile(r"^vehicle (\d+): .*\(local [\d.]+:(\d+)\)")
+
+
+@contextmanager
+def mock_vehicles(
+    mission_path: str, mission: Mission, seed: int, speedup: float, timeout: float = 30.0
+) -> Iterator[list[VehicleLink]]:
+    """sitl_mock vehicles in a child process, each listening on a port it chooses and prints.
+
+    A child process, not a thread: the vehicles' physics then has a core of its own, and the
+    ground station talks to them exactly as to any other MAVLink vehicles.
+    """
+    args = [
+        sys.executable,
+        "-m",
+        "sitl_mock",
+        "--mission",
+        mission_path,
+        "--count",
+        str(mission.swarm.robots),
+        "--speedup",
+        f"{speedup:g}",
+        "--seed",
+        str(seed),
+        "--connect",
+        "udpin:127.0.0.1:0",
+        "--gas-name",
+        mission.flight.gas_message,
+    ]
+    child = subprocess.Popen(
+        args, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    try:
+        ports: dict[int, int] = {}
+        deadline = time.monotonic() + timeout
+        assert child.stdout is not None
+        while len(ports) < mission.swarm.robots:
+            ready, _, _ = select.select([child.stdout], [], [], max(0.0, deadline - time.monotonic()))
+            line = child.stdout.readline() if ready else ""
+            if not line:
+                error = child.stderr.read().strip() if child.poll() is not None and child.stderr else ""
+                raise FleetError(f"the mock vehicles did not start{': ' + error if error else ''}")
+            match = _LOCAL_PORT.match(line)
+            if match:
+                ports[int(match.group(1))] = int(match.group(2))
+        yield [VehicleLink(f"udpout:127.0.0.1:{port}", sysid) for sysid, port in sorted(ports.items())]
+    finally:
+        child.terminate()
+        try:
+            child.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            child.kill()
+            child.wait()
+
+
+def fly(
+    mission: Mission,
+    links: list[VehicleLink],
+    seed: int,
+    events: Callable[[str], None],
+    observer: Callable[[Generation], None] | None = None,
+    engine_hook: Callable[[ClassicalCSA], None] | None = None,
+) -> FieldResult:
+    """Connect, prepare, search with the mission loop, and bring everything home, whatever happens.
+
+    ``planner run --seed S`` draws the engine's numbers exactly as trial 0 of ``planner simulate
+    --seed S`` does, so a mission can be compared with its simulation.
+    """
+    engine_rng, _ = trial_streams(seed, 0)
+    engine = make_engine(mission.algorithm, mission.area, mission.start, [v.sysid for v in links], engine_rng)
+    if engine_hook is not None:
+        engine_hook(engine)
+    fleet = MavlinkFleet(
+        links, mission.site.origin, mission.flight, mission.ground_station, mission.swarm.speed, events
+    )
+    outcome, stopped_by = None, "error"
+    try:
+        fleet.connect()
+        fleet.prepare()
+        outcome = run_mission(engine, fleet, mission.stop, observer=observer)
+        stopped_by = outcome.stop_reason.value
+    except KeyboardInterrupt:
+        stopped_by = "interrupted"
+        events("interrupted: bringing the vehicles home")
+    except FleetError as exc:
+        stopped_by = f"error: {exc}"
+        events(f"error: {exc}")
+    finally:
+        fleet.close()
+    return FieldResult(outcome, engine, fleet, stopped_by)
+
+
+def write_result(path: Path, data: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2) + "\n")
+    tmp.replace(path)
+
+
+def engine_summary(engine: ClassicalCSA) -> str:
+    territories = getattr(engine, "territories", [])
+    best = engine.best
+    best_text = "-" if best is None else f"{best[1]:.3g} at ({best[0][0]:.1f}, {best[0][1]:.1f})"
+    return f"{len(territories)} sources declared, best {best_text}"
