@@ -192,8 +192,14 @@ class Link:
             if spec.kind == "udpin":
                 self.sock.bind((spec.host, spec.port))
             else:
+                # resolve once, here: a bad host is a start-up error, not a silent send failure later
+                try:
+                    info = socket.getaddrinfo(spec.host, spec.port, socket.AF_INET, socket.SOCK_DGRAM)
+                except socket.gaierror as exc:
+                    self.sock.close()
+                    raise OSError(f"{spec}: cannot resolve {spec.host!r} ({exc.strerror})") from None
                 self.sock.bind(("0.0.0.0", 0))
-                self._peer = (spec.host, spec.port)
+                self._peer = info[0][4][:2]
             self.sock.setblocking(False)
         if selector is not None:
             selector.register(self.sock, selectors.EVENT_READ, self)

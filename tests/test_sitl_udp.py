@@ -460,6 +460,10 @@ def test_link_template_arithmetic_only() -> None:
         (["--count", "two"], "invalid int value"),
         (["--mission", str(MISSION_PATH), "--drop-out", "1.5"], "fraction in [0, 1]"),
         (["--mission", str(MISSION_PATH), "--home-spacing", "0"], "home spacing"),
+        (
+            ["--mission", str(MISSION_PATH), "--connect", "udpout:no-such-host.invalid:14550"],
+            "cannot resolve",
+        ),
     ],
 )
 def test_cli_bad_input_is_one_line_and_exit_2(
