@@ -350,8 +350,8 @@ class Autopilot:
     # ---------------------------------------------------------------------------------- physics
     def _advance(self, now_s: float) -> None:
         dt = self.config.physics_dt
-        target = self._steps
-        while (target + 1) * dt <= now_s + 1e-9:
+        target = max(self._steps, math.floor((now_s + 1e-9) / dt) - 1)
+        while (target + 1) * dt <= now_s + 1e-9:  # the exact grid test, at most a step or two
             target += 1
         c = self.copter
         while self._steps < target:
