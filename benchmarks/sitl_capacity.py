@@ -15,6 +15,7 @@ bound but never read, so the kernel drops what it cannot buffer and no reader co
 A fleet keeps up when simulated time advances at >= 98% of speed-up x wall time over the window.
 
     /tmp/venv/bin/python benchmarks/sitl_capacity.py [--speedup 100] [--window 4] [--max 255]
+        [--workload search|cruise] [--max-rate 50]
 """
 
 from __future__ import annotations
@@ -80,13 +81,15 @@ def drive(fleet: Fleet, gcs: Gcs) -> None:
         time.sleep(0.01)
 
 
-def trial(count: int, speedup: float, window: float, workload: str) -> tuple[float, int, float]:
+def trial(
+    count: int, speedup: float, window: float, workload: str, max_rate: float
+) -> tuple[float, int, float]:
     """(achieved speed-up, vehicles flying, busy fraction of the loop) for ``count`` vehicles."""
     mission = load_mission(MISSION)
     sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sink.bind(("127.0.0.1", 0))
     port = sink.getsockname()[1]
-    config = FleetConfig(speedup=speedup)
+    config = FleetConfig(speedup=speedup, max_wall_rate_hz=max_rate)
     fleet = fleet_from_mission(mission, count, config, connect=f"udpout:127.0.0.1:{port}")
     try:
         fleet.start()
@@ -123,11 +126,17 @@ def main() -> int:
     p.add_argument("--speedup", type=float, default=100.0)
     p.add_argument("--window", type=float, default=4.0, help="wall seconds measured per trial")
     p.add_argument("--workload", choices=("search", "cruise"), default="search")
+    p.add_argument(
+        "--max-rate",
+        type=float,
+        default=FleetConfig().max_wall_rate_hz,
+        help="wall-clock cap per message, Hz",
+    )
     p.add_argument("--max", type=int, default=255, help="largest fleet tried (MAVLink system ids end at 255)")
     args = p.parse_args()
 
     def keeps_up(n: int) -> bool:
-        achieved, flying, busy = trial(n, args.speedup, args.window, args.workload)
+        achieved, flying, busy = trial(n, args.speedup, args.window, args.workload, args.max_rate)
         ok = achieved >= 0.98 * args.speedup and flying == n
         print(
             f"  {n:5d} vehicles: speed-up {achieved:6.1f} of {args.speedup:g}, {flying} flying, "
@@ -151,7 +160,7 @@ def main() -> int:
                 good = mid
             else:
                 bad = mid
-    cap = FleetConfig().max_wall_rate_hz
+    cap = args.max_rate
     print(
         f"one process keeps up with {good} vehicles at speed-up {args.speedup:g}, {args.workload} workload "
         f"(default telemetry: REQUEST_DATA_STREAM 4 Hz + GAS 4 Hz, wall cap {cap:g} Hz per message)"

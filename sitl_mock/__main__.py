@@ -40,7 +40,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--sysid-base", type=int, default=1, help="system id of the first vehicle (default 1)")
     p.add_argument("--seed", type=int, default=0, help="seed of every random draw (default 0)")
     p.add_argument(
-        "--max-rate", type=float, default=10.0, help="wall-clock cap per periodic message in Hz, 0 = none"
+        "--max-rate", type=float, default=50.0, help="wall-clock cap per periodic message in Hz, 0 = none"
     )
     p.add_argument(
         "--position-delay", type=float, default=3.0, help="simulated s until arming is possible (default 3)"

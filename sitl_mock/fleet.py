@@ -33,7 +33,7 @@ class FleetConfig:
     """How a fleet runs; the per-vehicle autopilot settings are a template copied per vehicle."""
 
     speedup: float = 1.0
-    max_wall_rate_hz: float = 10.0
+    max_wall_rate_hz: float = 50.0
     """Cap on each periodic message per vehicle in wall-clock terms (0: no cap); see docs."""
     seed: int = 0
     autopilot: AutopilotConfig = field(default_factory=AutopilotConfig)
