@@ -7,15 +7,18 @@ mission's ``[simulation]`` block (the embedded default), so the command works on
 from __future__ import annotations
 
 import json
+import queue
 import re
-import select
 import subprocess
 import sys
+import tempfile
+import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
+from typing import IO
 
 from planner import __version__
 from planner.engine import ClassicalCSA, make_engine
@@ -101,30 +104,53 @@ def mock_vehicles(
         "--gas-name",
         mission.flight.gas_message,
     ]
-    child = subprocess.Popen(
-        args, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
-    )
-    try:
-        ports: dict[int, int] = {}
-        deadline = time.monotonic() + timeout
-        assert child.stdout is not None
-        while len(ports) < mission.swarm.robots:
-            ready, _, _ = select.select([child.stdout], [], [], max(0.0, deadline - time.monotonic()))
-            line = child.stdout.readline() if ready else ""
-            if not line:
-                error = child.stderr.read().strip() if child.poll() is not None and child.stderr else ""
-                raise FleetError(f"the mock vehicles did not start{': ' + error if error else ''}")
-            match = _LOCAL_PORT.match(line)
-            if match:
-                ports[int(match.group(1))] = int(match.group(2))
-        yield [VehicleLink(f"udpout:127.0.0.1:{port}", sysid) for sysid, port in sorted(ports.items())]
-    finally:
-        child.terminate()
+    # stderr goes to a file, not a pipe: a chatty child can never block on it
+    with tempfile.TemporaryFile(mode="w+") as errors:
+        child = subprocess.Popen(
+            args, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=errors, text=True
+        )
         try:
+            yield _read_ports(child, errors, mission.swarm.robots, timeout)
+        finally:
+            child.terminate()
+            try:
+                child.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                child.kill()
+                child.wait()
+
+
+def _read_ports(
+    child: subprocess.Popen[str], errors: IO[str], count: int, timeout: float
+) -> list[VehicleLink]:
+    """The links to the child's vehicles, from the "(local HOST:PORT)" lines it prints."""
+    ports: dict[int, int] = {}
+    lines: queue.Queue[str] = queue.Queue()
+    threading.Thread(target=_forward_lines, args=(child.stdout, lines), daemon=True).start()
+    deadline = time.monotonic() + timeout
+    while len(ports) < count:
+        try:
+            line = lines.get(timeout=max(0.01, deadline - time.monotonic()))
+        except queue.Empty:
+            line = ""
+        if not line or time.monotonic() > deadline:
+            child.terminate()
             child.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            child.kill()
-            child.wait()
+            errors.seek(0)
+            last = (errors.read().strip().splitlines() or [""])[-1]
+            raise FleetError(f"the mock vehicles did not start{': ' + last if last else ''}")
+        match = _LOCAL_PORT.match(line)
+        if match:
+            ports[int(match.group(1))] = int(match.group(2))
+    return [VehicleLink(f"udpout:127.0.0.1:{port}", sysid) for sysid, port in sorted(ports.items())]
+
+
+def _forward_lines(stream: IO[str] | None, lines: queue.Queue[str]) -> None:
+    """Hand the child's output to the caller line by line; "" marks its end."""
+    if stream is not None:
+        for line in stream:
+            lines.put(line)
+    lines.put("")
 
 
 def fly(

@@ -1,0 +1,104 @@
+"""The ground station flying sitl_mock vehicles over real UDP on 127.0.0.1, closed loop."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from planner.experiments.montecarlo import run_trial
+from planner.field import fly
+from planner.mission import load_mission
+from planner.mission.schema import VehicleLink
+from sitl_mock.fleet import FleetConfig, fleet_from_mission
+
+ROOT = Path(__file__).resolve().parent.parent
+SITE = ROOT / "tests" / "data" / "gs-two-sources.toml"
+
+
+@pytest.fixture
+def mission():
+    return load_mission(SITE)
+
+
+@pytest.fixture
+def mock(mission):
+    fleet = fleet_from_mission(
+        mission, mission.swarm.robots, FleetConfig(speedup=100, seed=1), connect="udpin:127.0.0.1:0"
+    )
+    fleet.start()
+    yield fleet
+    fleet.stop()
+
+
+def links_to(mock, count):
+    return [VehicleLink(f"udpout:127.0.0.1:{mock.address(s)[1]}", s) for s in range(1, count + 1)]
+
+
+def test_closed_loop_declares_what_the_in_process_simulation_declares(mission, mock):
+    events: list[str] = []
+    result = fly(mission, links_to(mock, mission.swarm.robots), seed=1, events=events.append)
+    data = result.to_dict(mission)
+    assert data["success"], (data, events[-10:])
+    assert data["vehicles_lost"] == [] and data["vehicles"] == list(range(1, 17))
+    simulated = run_trial(mission, seed=1, trial=0, stop_mode="mission")
+    assert simulated.success
+    flown = np.array([[s["x"], s["y"]] for s in data["sources"]])
+    expected = np.array(simulated.declared)
+    assert flown.shape == expected.shape
+    gap = np.linalg.norm(flown[:, None] - expected[None], axis=-1).min(axis=1)
+    assert (gap <= mission.flight.arrival_tolerance).all(), (flown, expected)
+    assert data["mission_time_s"] > 0 and data["generations"] == simulated.generations
+    # every vehicle came home: RTL, landed, disarmed
+    for sysid in range(1, 17):
+        state = mock.state(sysid)
+        assert state.landed and not state.armed, state
+
+
+def test_vehicles_killed_mid_mission_are_reported_lost_and_the_rest_finish(mission, mock):
+    killed = [3, 7, 12]
+
+    def observer(generation):
+        if generation.targets.generation == 3:
+            for sysid in killed:
+                mock.kill(sysid)
+
+    events: list[str] = []
+    result = fly(mission, links_to(mock, mission.swarm.robots), seed=2, events=events.append, observer=observer)
+    data = result.to_dict(mission)
+    assert data["vehicles_lost"] == killed
+    assert data["stopped_by"] == "stalled: no new territory"
+    assert data["success"], data
+    assert set(result.engine.active_ids) == set(range(1, 17)) - set(killed)
+    assert any("vehicle 7: lost" in e for e in events)
+
+
+def test_planner_run_with_embedded_mock_vehicles_writes_its_result(tmp_path):
+    out = tmp_path / "result.json"
+    run = subprocess.run(
+        [sys.executable, "-m", "planner.cli", "run", str(SITE), "--seed", "3", "--result", str(out)],
+        capture_output=True, text=True, timeout=240, cwd=ROOT,
+    )
+    assert run.returncode == 0, run.stderr[-2000:]
+    data = json.loads(out.read_text())
+    for key in ("sources", "vehicles", "vehicles_lost", "generations", "mission_time_s", "success"):
+        assert key in data
+    assert data["success"] and len(data["sources"]) == 2
+    for s in data["sources"]:
+        assert {"x", "y", "lat", "lon"} <= set(s)
+        assert 51.45 < s["lat"] < 51.46 and -2.59 < s["lon"] < -2.58
+    assert "sources declared" in run.stdout
+
+
+def test_a_vehicle_that_never_answers_is_named(mission, tmp_path):
+    import dataclasses
+
+    from planner.mission.schema import GroundStation
+
+    quick = dataclasses.replace(mission, ground_station=GroundStation(connect_timeout_s=1.0))
+    result = fly(quick, [VehicleLink("udpin:127.0.0.1:0", 1)], seed=1, events=lambda s: None)
+    assert result.stopped_by.startswith("error: vehicle(s) 1 (udpin:127.0.0.1:0) sent no heartbeat")
