@@ -123,3 +123,47 @@ def test_file_errors(tmp_path):
     broken.write_text("[site\n")
     with pytest.raises(MissionError, match=r"broken\.toml: not valid TOML"):
         load_mission(broken)
+
+
+def test_vehicle_templates_expand_per_vehicle():
+    m = parse_mission(base())
+    links = m.vehicle_links
+    assert links[0].connection == "udpin:0.0.0.0:14550" and links[49].connection == "udpin:0.0.0.0:15040"
+    assert [v.sysid for v in links] == list(range(1, 51))
+
+
+def test_duplicate_system_ids_and_ports():
+    d = base()
+    d["swarm"]["robots"] = 2
+    d["algorithm"]["n_hat"] = 2
+    d["vehicles"] = {
+        "links": [
+            {"connection": "udpin:0.0.0.0:14550", "sysid": 1},
+            {"connection": "udpin:0.0.0.0:14560", "sysid": 1},
+        ]
+    }
+    expect_error(d, r"duplicate vehicle system id 1")
+    d["vehicles"]["links"][1] = {"connection": "udpin:0.0.0.0:14550", "sysid": 2}
+    expect_error(d, r"duplicate vehicle port 14550")
+    d["vehicles"] = {"connection": "udpin:0.0.0.0:14550"}
+    expect_error(d, r"duplicate vehicle port 14550")
+
+
+def test_vehicle_list_must_match_the_swarm():
+    d = base()
+    d["vehicles"] = {"links": [{"connection": "udpin:0.0.0.0:14550", "sysid": 1}]}
+    expect_error(d, r"lists 1 vehicles but swarm\.robots is 50")
+
+
+def test_template_arithmetic_only():
+    d = base()
+    d["vehicles"] = {"connection": "udpin:0.0.0.0:{__import__('os').getpid()}"}
+    expect_error(d, r"only integers, i")
+
+
+def test_layers_must_fit_under_the_ceiling():
+    d = base()
+    d["flight"] = {"altitude": 10.0, "layers": 20, "layer_separation": 5.0, "max_altitude": 50.0}
+    expect_error(d, r"top layer \(105.0 m\) is above flight\.max_altitude")
+    d["flight"] = {"altitude": 3.0, "min_altitude": 5.0}
+    expect_error(d, r"below flight\.min_altitude")
