@@ -31,7 +31,12 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--mission", required=True, help="mission TOML (site origin, area, launch, simulation)")
     p.add_argument("--count", type=int, default=1, help="number of vehicles (default 1)")
-    p.add_argument("--speedup", type=float, default=1.0, help="simulated seconds per wall second (default 1)")
+    p.add_argument(
+        "--speedup",
+        type=float,
+        default=None,
+        help="simulated seconds per wall second (default: the mission's simulation.speedup, else 1)",
+    )
     p.add_argument(
         "--connect",
         default=DEFAULT_CONNECT,
@@ -62,13 +67,16 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
         mission = load_mission(args.mission)
+        speedup = args.speedup
+        if speedup is None:
+            speedup = float(getattr(mission.simulation, "speedup", 1.0) or 1.0)
         autopilot = AutopilotConfig(
             boot_s=min(1.0, args.position_delay),
             position_estimate_s=args.position_delay,
             copter=CopterConfig(gps_noise_m=args.gps_noise),
         )
         config = FleetConfig(
-            speedup=args.speedup, max_wall_rate_hz=args.max_rate, seed=args.seed, autopilot=autopilot
+            speedup=speedup, max_wall_rate_hz=args.max_rate, seed=args.seed, autopilot=autopilot
         )
         gas = GasConfig(name=args.gas_name, rate_hz=args.gas_rate, lag_s=args.gas_lag)
         faults = Faults(
@@ -105,9 +113,7 @@ def main(argv: list[str] | None = None) -> int:
             f"home {h.latitude:.7f},{h.longitude:.7f} ({east:.1f} E, {north:.1f} N)",
             flush=True,
         )
-    print(
-        f"sitl-mock: {len(fleet.vehicles)} vehicle(s) at speed-up {args.speedup:g}; Ctrl-C stops", flush=True
-    )
+    print(f"sitl-mock: {len(fleet.vehicles)} vehicle(s) at speed-up {speedup:g}; Ctrl-C stops", flush=True)
     deadline = None if args.duration is None else time.monotonic() + args.duration
     while not stop.is_set() and fleet.running:
         remaining = None if deadline is None else deadline - time.monotonic()
