@@ -6,6 +6,7 @@ Every wait is on a condition with a bounded wall-clock timeout; ports come from 
 from __future__ import annotations
 
 import os
+import re
 import socket
 import subprocess
 import sys
@@ -527,7 +528,12 @@ def test_cli_process_runs_two_vehicles_and_stops_cleanly_on_sigterm() -> None:
         proc.terminate()
         out, err = proc.communicate(timeout=10)
         assert proc.returncode == 0, err
-        assert "vehicle 7: udpout:127.0.0.1:" in out and "vehicle 8:" in out
+        # planner/field.py reads the ports from these lines: keep the format
+        lines = re.findall(r"^vehicle (\d+): (\S+) \(local ([\d.]+):(\d+)\) home ", out, re.MULTILINE)
+        assert [(int(a), link) for a, link, _, _ in lines] == [
+            (7, f"udpout:127.0.0.1:{port}"),
+            (8, f"udpout:127.0.0.1:{port + 10}"),
+        ]
     finally:
         if proc.poll() is None:
             proc.kill()
