@@ -115,6 +115,7 @@ class Fleet:
         self._stepped = threading.Condition(self._lock)
         """Notified after every loop iteration, for ``wait_until``."""
         self._selector = selectors.DefaultSelector()
+        self._closed = False
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.error: BaseException | None = None
@@ -163,6 +164,9 @@ class Fleet:
         self.stop()
 
     def _close_links(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
         for v in getattr(self, "vehicles", {}).values():
             v.link.close()
         self._selector.close()

@@ -551,3 +551,4 @@ def test_wait_until_sees_the_condition_and_times_out_otherwise() -> None:
         assert not fleet.wait_until(lambda f: f.state(1).armed, 0.2)
         assert 0.15 < time.monotonic() - started < 1.0
     assert not fleet.wait_until(lambda f: f.sim_time < 0, 0.5)  # stopped: returns at once
+    fleet.stop()  # a second stop is harmless
