@@ -78,6 +78,8 @@ def run_mission(
         if lost:
             engine.drop(sorted(lost))
         engine.tell(report.robot_ids, report.positions, report.readings)
+        if report.rejoined:
+            engine.readmit(report.rejoined)
         distance += float(report.distances.sum())
         if targets.generation == 0:
             deploy_time += report.elapsed_s

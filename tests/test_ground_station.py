@@ -66,22 +66,30 @@ def test_vehicles_killed_mid_mission_are_reported_lost_and_the_rest_finish(missi
         if generation.targets.generation == 3:
             for sysid in killed:
                 mock.kill(sysid)
+            mock.cut_link(5, 300.0)  # simulated seconds (3 s of wall time): lost, then heard again
 
     events: list[str] = []
-    result = fly(mission, links_to(mock, mission.swarm.robots), seed=2, events=events.append, observer=observer)
+    result = fly(
+        mission, links_to(mock, mission.swarm.robots), seed=2, events=events.append, observer=observer
+    )
     data = result.to_dict(mission)
     assert data["vehicles_lost"] == killed
     assert data["stopped_by"] == "stalled: no new territory"
     assert data["success"], data
-    assert set(result.engine.active_ids) == set(range(1, 17)) - set(killed)
+    assert data["vehicles_lost_and_back"] == [5]
+    assert set(result.engine.active_ids) == set(range(1, 17)) - set(killed)  # 5 is back in the search
     assert any("vehicle 7: lost" in e for e in events)
+    assert any("vehicle 5: heard again" in e for e in events)
 
 
 def test_planner_run_with_embedded_mock_vehicles_writes_its_result(tmp_path):
     out = tmp_path / "result.json"
     run = subprocess.run(
         [sys.executable, "-m", "planner.cli", "run", str(SITE), "--seed", "3", "--result", str(out)],
-        capture_output=True, text=True, timeout=240, cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=240,
+        cwd=ROOT,
     )
     assert run.returncode == 0, run.stderr[-2000:]
     data = json.loads(out.read_text())

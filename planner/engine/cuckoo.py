@@ -127,6 +127,13 @@ class ClassicalCSA:
         self._active_ids = None
         self._version += 1
 
+    def readmit(self, robot_ids: Sequence[int]) -> None:
+        """Take robots back into the search (a lost vehicle heard again)."""
+        for rid in robot_ids:
+            self.active[self._index[int(rid)]] = True
+        self._active_ids = None
+        self._version += 1
+
     # -- what the state says ---------------------------------------------------------------
 
     @property

@@ -23,6 +23,8 @@ class FlightReport:
     readings: FloatArray
     distances: FloatArray
     elapsed_s: float
+    rejoined: tuple[int, ...] = ()
+    """Robots lost earlier that can fly again from the next generation on."""
 
 
 class Fleet(Protocol):

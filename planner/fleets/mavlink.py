@@ -91,6 +91,7 @@ class MavlinkFleet:
         self.altitude = {s: flight.layer_altitude(k) for k, s in enumerate(self.links)}
         self.lost: set[int] = set()
         self.ever_lost: set[int] = set()
+        self._rejoined: set[int] = set()
         self._last_gcs_heartbeat = -math.inf
         self._rate_anchor: dict[int, tuple[float, float]] = {}
         self.rate = 1.0
@@ -157,7 +158,8 @@ class MavlinkFleet:
                 self.events(f"vehicle {sysid}: lost (no heartbeat for {self.gs.heartbeat_timeout_s:g} s)")
             elif not silent and sysid in self.lost and heard is not None:
                 self.lost.discard(sysid)
-                self.events(f"vehicle {sysid}: heard again")
+                self._rejoined.add(sysid)
+                self.events(f"vehicle {sysid}: heard again, back in the search")
 
     def _wall_cap(self, sim_seconds: float) -> float:
         return time.monotonic() + 2.0 * sim_seconds / self.rate + 5.0
@@ -359,7 +361,9 @@ class MavlinkFleet:
             [math.dist(flights[rid].start_local, p) for rid, p in zip(done, report_pos, strict=True)]
         )
         elapsed = max((flights[rid].done_s - flights[rid].start_s for rid in done), default=0.0)
-        return FlightReport(tuple(done), report_pos, readings, distances, float(elapsed))
+        rejoined = tuple(sorted(self._rejoined - self.lost - set(done)))
+        self._rejoined.clear()
+        return FlightReport(tuple(done), report_pos, readings, distances, float(elapsed), rejoined)
 
     def _send_target(self, sysid: int, goal: tuple[float, float, float]) -> None:
         time_ms = int((self.trackers[sysid].time_s or 0.0) * 1000)
