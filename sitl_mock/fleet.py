@@ -18,10 +18,11 @@ import numpy as np
 
 from planner.mission import Mission
 from planner.mission.geo import GeoPoint, to_geodetic
+from planner.mission.links import expand_template
 from planner.world.plume import Plume
 from planner.world.sensor import SensorModel
 from sitl_mock.autopilot import Autopilot, AutopilotConfig, VehicleState
-from sitl_mock.endpoint import Faults, Link, LinkSpec, SimClock, expand_template
+from sitl_mock.endpoint import Faults, Link, LinkSpec, SimClock
 from sitl_mock.frame import HomeFrame
 from sitl_mock.sensor import GasConfig, GasSensor
 

@@ -14,6 +14,7 @@ from planner.experiments.montecarlo import run_trial
 from planner.field import fly
 from planner.mission import load_mission
 from planner.mission.schema import VehicleLink
+from sitl_mock.autopilot import AutopilotConfig
 from sitl_mock.fleet import FleetConfig, fleet_from_mission
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -27,9 +28,9 @@ def mission():
 
 @pytest.fixture
 def mock(mission):
-    fleet = fleet_from_mission(
-        mission, mission.swarm.robots, FleetConfig(speedup=100, seed=1), connect="udpin:127.0.0.1:0"
-    )
+    # a position estimate 20 simulated seconds after boot: the first arming attempts are refused
+    config = FleetConfig(speedup=100, seed=1, autopilot=AutopilotConfig(boot_s=1.0, position_estimate_s=20.0))
+    fleet = fleet_from_mission(mission, mission.swarm.robots, config, connect="udpin:127.0.0.1:0")
     fleet.start()
     yield fleet
     fleet.stop()
@@ -53,6 +54,8 @@ def test_closed_loop_declares_what_the_in_process_simulation_declares(mission, m
     gap = np.linalg.norm(flown[:, None] - expected[None], axis=-1).min(axis=1)
     assert (gap <= mission.flight.arrival_tolerance).all(), (flown, expected)
     assert data["mission_time_s"] > 0 and data["generations"] == simulated.generations
+    refusals = [e for e in events if "refused MAV_CMD_COMPONENT_ARM_DISARM (MAV_RESULT_FAILED)" in e]
+    assert refusals and "Need Position Estimate" in refusals[0]
     # every vehicle came home: RTL, landed, disarmed
     for sysid in range(1, 17):
         state = mock.state(sysid)

@@ -23,10 +23,11 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from planner.mission import load_mission
 from planner.mission.geo import to_geodetic, to_local
+from planner.mission.links import expand_template
 from planner.world.plume import Plume
 from sitl_mock.__main__ import main
 from sitl_mock.autopilot import AutopilotConfig, Mode
-from sitl_mock.endpoint import Faults, Link, LinkSpec, SimClock, expand_template
+from sitl_mock.endpoint import Faults, Link, LinkSpec, SimClock
 from sitl_mock.fleet import Fleet, FleetConfig, fleet_from_mission
 
 R = mavlink2

@@ -33,6 +33,14 @@ ARM_RETRY_S = 2.0
 POLL_WALL_S = 0.02
 
 
+_ACCEPTABLE = (protocol.mav.MAV_RESULT_ACCEPTED, protocol.mav.MAV_RESULT_IN_PROGRESS)
+
+
+def _enum_name(enum: str, value: int) -> str:
+    entry = protocol.mav.enums.get(enum, {}).get(value)
+    return entry.name if entry is not None else f"{enum} {value}"
+
+
 class FleetError(RuntimeError):
     """The fleet cannot start the mission (a vehicle never answered, never armed, ...)."""
 
@@ -112,10 +120,21 @@ class MavlinkFleet:
         wall = time.monotonic()
         for sysid, link in self.links.items():
             tracker = self.trackers[sysid]
+            refused = []
             for msg in link.receive():
                 tracker.handle(msg, wall)
-                if msg.get_type() == "STATUSTEXT" and msg.get_srcSystem() == sysid:
+                if msg.get_srcSystem() != sysid:
+                    continue
+                kind = msg.get_type()
+                if kind == "STATUSTEXT":
                     self.events(f"vehicle {sysid}: {tracker.status_texts[-1]}")
+                elif kind == "COMMAND_ACK" and msg.result not in _ACCEPTABLE:
+                    refused.append(msg)
+            for msg in refused:  # after the batch: ArduPilot's reason may follow its ACK
+                self.events(
+                    f"vehicle {sysid}: refused {_enum_name('MAV_CMD', msg.command)} "
+                    f"({_enum_name('MAV_RESULT', msg.result)}): {self._last_text(sysid)}"
+                )
             if tracker.time_s is not None:
                 self._update_rate(sysid, wall, tracker.time_s)
         if wall - self._last_gcs_heartbeat >= 1.0:
