@@ -113,3 +113,20 @@ def test_a_vehicle_that_never_answers_is_named(mission, tmp_path):
     quick = dataclasses.replace(mission, ground_station=GroundStation(connect_timeout_s=1.0))
     result = fly(quick, [VehicleLink("udpin:127.0.0.1:0", 1)], seed=1, events=lambda s: None)
     assert result.stopped_by.startswith("error: vehicle(s) 1 (udpin:127.0.0.1:0) sent no heartbeat")
+
+
+def test_paper_four_source_mission_with_fifty_mock_vehicles():
+    """The README's main job, closed loop in CI: 50 vehicles, the stall rule cut to 30 generations
+    to keep it near half a minute (the in-process simulation succeeds in 98% of such missions)."""
+    import dataclasses
+
+    mission = load_mission(ROOT / "missions" / "paper-4-sources.toml")
+    mission = dataclasses.replace(mission, stop=dataclasses.replace(mission.stop, stall_generations=30))
+    fleet = fleet_from_mission(mission, 50, FleetConfig(speedup=100, seed=4), connect="udpin:127.0.0.1:0")
+    fleet.start()
+    try:
+        result = fly(mission, links_to(fleet, 50), seed=4, events=lambda text: None)
+    finally:
+        fleet.stop()
+    data = result.to_dict(mission)
+    assert data["success"] and len(data["sources"]) == 4 and data["vehicles_lost"] == [], data
