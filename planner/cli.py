@@ -170,7 +170,9 @@ def _run(args: argparse.Namespace, mission: Mission) -> int:
     print_sources(data)
     if args.result is not None:
         write_result(args.result, data)
-    return 0 if not result.stopped_by.startswith("error") else 1
+    if result.stopped_by == "interrupted":
+        return 130
+    return 1 if result.stopped_by.startswith("error") else 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -107,8 +107,14 @@ def mock_vehicles(
     ]
     # stderr goes to a file, not a pipe: a chatty child can never block on it
     with tempfile.TemporaryFile(mode="w+") as errors:
+        # its own session: a Ctrl-C at the terminal must not kill the vehicles the planner brings home
         child = subprocess.Popen(
-            args, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=errors, text=True
+            args,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=errors,
+            text=True,
+            start_new_session=True,
         )
         try:
             yield _read_ports(child, errors, mission.swarm.robots, timeout)
