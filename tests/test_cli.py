@@ -85,3 +85,39 @@ def test_help_on_every_subcommand():
     for command in ("simulate", "check"):
         run = planner(command, "--help")
         assert run.returncode == 0 and "usage: planner " + command in run.stdout
+
+
+MISSION_FILES = sorted((ROOT / "missions").glob("*.toml"))
+
+
+@pytest.mark.parametrize("path", MISSION_FILES, ids=lambda p: p.name)
+def test_planner_check_passes_every_shipped_mission(path):
+    run = planner("check", str(path.relative_to(ROOT)))
+    assert run.returncode == 0 and ": ok: " in run.stdout, run.stderr
+
+
+BROKEN = {
+    "bad-origin.toml": "site.origin.latitude: Input should be less than or equal to 90 (got 95.0)",
+    "duplicate-port.toml": "vehicles: duplicate vehicle port 14550",
+    "duplicate-sysid.toml": "vehicles: duplicate vehicle system id 1",
+    "empty-area.toml": "area: empty rectangle",
+    "launch-outside.toml": "swarm.launch (80.0, 10.0) lies outside the search area",
+    "n-hat-zero.toml": "algorithm.n_hat: Input should be greater than or equal to 1 (got 0)",
+    "not-toml.toml": "not valid TOML",
+    "robots-string.toml": "swarm.robots: Input should be a valid integer (got 'fifty')",
+    "unknown-key.toml": "site.colour: unknown key",
+}
+
+
+def test_every_broken_mission_file_is_covered():
+    assert {p.name for p in (ROOT / "tests" / "data" / "broken").glob("*.toml")} == set(BROKEN)
+
+
+@pytest.mark.parametrize("name, reason", sorted(BROKEN.items()))
+def test_broken_mission_files_each_give_their_clear_error(name, reason):
+    path = f"tests/data/broken/{name}"
+    for command in ("check", "run", "simulate"):
+        run = planner(command, path)
+        assert run.returncode == 2, (command, run.stderr)
+        assert run.stderr.startswith(f"planner {command}: error: {path}: ") and reason in run.stderr
+        assert len(run.stderr.strip().splitlines()) == 1 and "Traceback" not in run.stderr

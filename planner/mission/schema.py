@@ -200,5 +200,6 @@ def _no_duplicates(what: str, values: list[str]) -> None:
     seen: set[str] = set()
     for value in values:
         if value in seen:
-            raise ValueError(f"duplicate vehicle {what} {value.removeprefix('listen:').removeprefix('to:')}")
+            shown = value.removeprefix("listen:").removeprefix("to:")
+            raise ValueError(f"vehicles: duplicate vehicle {what} {shown}")
         seen.add(value)
