@@ -366,7 +366,11 @@ class MavlinkFleet:
         def finished() -> bool:
             return all(f.done_s is not None or rid in self.lost for rid, f in flights.items())
 
-        self._wait(finished, longest, step)
+        if not self._wait(finished, longest, step):
+            for rid, f in flights.items():
+                if f.done_s is None and rid not in self.lost:
+                    what = "no confirmed target" if not f.confirmed else "no gas readings on station"
+                    self.events(f"vehicle {rid}: left out of generation {targets.generation} ({what})")
         done = [rid for rid, f in flights.items() if f.done_s is not None and rid not in self.lost]
         report_pos = np.array([self.local_position(rid) for rid in done], dtype=float).reshape(-1, 2)
         readings = np.array(
