@@ -1,4 +1,4 @@
-"""The ``planner`` command: simulate and check missions (run, replay and experiments come later)."""
+"""The ``planner`` command: run, simulate and check missions; replay and recover flight logs."""
 
 from __future__ import annotations
 
@@ -92,7 +92,37 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--speedup", type=_float_above(0), help="mock vehicles' speed-up (mission's simulation.speedup)"
     )
+    run.add_argument(
+        "--log",
+        type=Path,
+        help="write the flight log (MCAP) here (default: logs/<UTC time>-<site>.mcap)",
+    )
     run.set_defaults(handler=_run)
+
+    replay = commands.add_parser(
+        "replay",
+        help="summarise a flight log, or re-run its engine to check it",
+        description="Read LOG (an MCAP flight log of planner run, complete or cut short) and print the "
+        "mission's summary. --verify re-runs the engine from the logged mission file and seed on the logged "
+        "positions and readings and checks that every logged target is reproduced exactly (exit 1 at the "
+        "first divergence).",
+    )
+    replay.add_argument("log", type=Path, help="flight log (MCAP)")
+    replay.add_argument("--json", action="store_true", help="print one JSON object instead of text")
+    replay.add_argument("--verify", action="store_true", help="re-run the engine and compare every target")
+    replay.set_defaults(handler=_replay, needs_mission=False)
+
+    log = commands.add_parser("log", help="flight log tools", description="Flight log tools.")
+    log_commands = log.add_subparsers(dest="log_command", required=True, parser_class=_Parser)
+    recover = log_commands.add_parser(
+        "recover",
+        help="write a complete, indexed copy of a truncated log",
+        description="Copy every record LOG still holds (a log whose writer was killed has no summary and "
+        "perhaps half a chunk at its end) into OUT, with chunk indexes and a summary.",
+    )
+    recover.add_argument("log", type=Path, help="flight log (MCAP), complete or truncated")
+    recover.add_argument("out", type=Path, help="the recovered copy (MCAP)")
+    recover.set_defaults(handler=_recover, needs_mission=False)
 
     check = commands.add_parser(
         "check", help="validate a mission file without flying", description="Validate MISSION."
@@ -130,11 +160,22 @@ def _simulate(args: argparse.Namespace, mission: Mission) -> int:
     return 0
 
 
+def _default_log_path(mission: Mission) -> Path:
+    import re
+    import time
+
+    slug = re.sub(r"[^a-z0-9]+", "-", mission.site.name.lower()).strip("-") or "mission"
+    return Path("logs") / f"{time.strftime('%Y%m%dT%H%M%SZ', time.gmtime())}-{slug}.mcap"
+
+
 def _run(args: argparse.Namespace, mission: Mission) -> int:
+    import time
     from contextlib import nullcontext
 
     from planner.field import engine_summary, fly, mock_vehicles, write_result
     from planner.fleets.mavlink import FleetError
+    from planner.log import LogError, MissionLog
+    from planner.log.records import RunInfo
     from planner.report import LiveView, print_sources
 
     if mission.vehicles is None and mission.simulation is None:
@@ -161,8 +202,22 @@ def _run(args: argparse.Namespace, mission: Mission) -> int:
                 vehicles = mock_vehicles(args.mission, mission, args.seed, speedup)
             else:
                 vehicles = nullcontext(list(mission.vehicle_links))
+            log_path = args.log or _default_log_path(mission)
             with vehicles as links:
-                result = fly(mission, links, args.seed, view.event, observe, engines.append)
+                info = RunInfo(
+                    args.seed,
+                    tuple(v.sysid for v in links),
+                    __version__,
+                    str(args.mission),
+                    time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+                )
+                mission_text = Path(args.mission).read_text(encoding="utf-8")
+                with MissionLog(log_path, mission, mission_text, info) as log:
+                    view.event(f"flight log: {log_path}")
+                    result = fly(mission, links, args.seed, view.event, observe, engines.append, log=log)
+    except LogError as exc:
+        print(f"planner run: error: {exc}", file=sys.stderr)
+        return 2
     except FleetError as exc:
         print(f"planner run: error: {exc}", file=sys.stderr)
         return 1
@@ -175,8 +230,54 @@ def _run(args: argparse.Namespace, mission: Mission) -> int:
     return 1 if result.stopped_by.startswith("error") else 0
 
 
+def _replay(args: argparse.Namespace) -> int:
+    from planner.log.reader import read_log
+    from planner.log.replay import summary, verify
+    from planner.log.show import print_log_summary
+
+    log = read_log(args.log)
+    data = summary(log)
+    if args.verify:
+        check = verify(log)
+        data["verify"] = {
+            "ok": check.ok,
+            "generations": check.generations,
+            "divergence": None if check.divergence is None else str(check.divergence),
+            "note": check.note,
+        }
+    if args.json:
+        print(json.dumps(data))
+    else:
+        print_log_summary(data)
+    if args.verify and not data["verify"]["ok"]:
+        if not args.json:
+            print(f"planner replay: diverged at {data['verify']['divergence']}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _recover(args: argparse.Namespace) -> int:
+    from planner.log.recover import recover
+
+    done = recover(args.log, args.out)
+    state = f"it was truncated: {done.problem}" if done.truncated else "it was complete"
+    print(f"{args.out}: {done.messages} messages recovered from {args.log} ({state})")
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    if not getattr(args, "needs_mission", True):
+        from planner.log import LogError
+
+        try:
+            return args.handler(args)
+        except LogError as exc:
+            print(f"planner {args.command}: error: {exc}", file=sys.stderr)
+            return 2
+        except KeyboardInterrupt:
+            print("planner: interrupted", file=sys.stderr)
+            return 130
     try:
         mission = load_mission(args.mission)
     except MissionError as exc:

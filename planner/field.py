@@ -18,7 +18,7 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO
+from typing import IO, TYPE_CHECKING
 
 from planner import __version__
 from planner.engine import ClassicalCSA, make_engine
@@ -28,6 +28,9 @@ from planner.loop import Generation, MissionOutcome, run_mission
 from planner.mission.geo import to_geodetic
 from planner.mission.schema import Mission, VehicleLink
 from planner.world.plume import Plume
+
+if TYPE_CHECKING:
+    from planner.log.writer import MissionLog
 
 
 @dataclass(frozen=True)
@@ -167,19 +170,26 @@ def fly(
     events: Callable[[str], None],
     observer: Callable[[Generation], None] | None = None,
     engine_hook: Callable[[ClassicalCSA], None] | None = None,
+    log: MissionLog | None = None,
 ) -> FieldResult:
     """Connect, prepare, search with the mission loop, and bring everything home, whatever happens.
 
     ``planner run --seed S`` draws the engine's numbers exactly as trial 0 of ``planner simulate
-    --seed S`` does, so a mission can be compared with its simulation.
+    --seed S`` does, so a mission can be compared with its simulation. With a ``log``, every frame
+    on every link, every event, every generation and the result go into it (the caller closes it).
     """
     engine_rng, _ = trial_streams(seed, 0)
     engine = make_engine(mission.algorithm, mission.area, mission.start, [v.sysid for v in links], engine_rng)
     if engine_hook is not None:
         engine_hook(engine)
+    if log is not None:
+        events, observer = _logged(log, engine, events, observer)
     fleet = MavlinkFleet(
         links, mission.site.origin, mission.flight, mission.ground_station, mission.swarm.speed, events
     )
+    if log is not None:
+        for sysid, link in fleet.links.items():
+            link.sysid, link.tap = sysid, log.tap
     outcome, stopped_by = None, "error"
     try:
         fleet.connect()
@@ -194,7 +204,30 @@ def fly(
         events(f"error: {exc}")
     finally:
         fleet.close()
-    return FieldResult(outcome, engine, fleet, stopped_by)
+    result = FieldResult(outcome, engine, fleet, stopped_by)
+    if log is not None:
+        log.result(result.to_dict(mission))
+    return result
+
+
+def _logged(
+    log: MissionLog,
+    engine: ClassicalCSA,
+    events: Callable[[str], None],
+    observer: Callable[[Generation], None] | None,
+) -> tuple[Callable[[str], None], Callable[[Generation], None]]:
+    """The events sink and observer, each also writing to the log (the log first: it is the record)."""
+
+    def logged_event(text: str) -> None:
+        log.event(text)
+        events(text)
+
+    def logged_observer(g: Generation) -> None:
+        log.generation(g, engine)
+        if observer is not None:
+            observer(g)
+
+    return logged_event, logged_observer
 
 
 def write_result(path: Path, data: dict) -> None:

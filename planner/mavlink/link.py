@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import contextlib
 import select
-from collections.abc import Iterable
+import time
+from collections.abc import Callable, Iterable
 
 from pymavlink import mavutil
 
@@ -12,6 +13,11 @@ from planner.mavlink.protocol import GCS_COMPONENT, Message
 
 MAX_MESSAGES_PER_POLL = 500
 """Bound on what one poll reads from one link, so one flooded link cannot starve the others."""
+
+
+Tap = Callable[[str, int, bytes, float], None]
+"""Sees every frame that crossed a link: direction ("in" or "out"), the vehicle's system id, the
+frame's exact bytes and the wall time (``time.time()``); the flight log is one."""
 
 
 class LinkError(RuntimeError):
@@ -23,6 +29,9 @@ class Link:
 
     def __init__(self, connection: str, gcs_sysid: int) -> None:
         self.connection = connection
+        self.tap: Tap | None = None
+        self.sysid = 0
+        """The vehicle's system id, as the tap reports it (set with the tap)."""
         try:
             self.conn = mavutil.mavlink_connection(
                 connection, source_system=gcs_sysid, source_component=GCS_COMPONENT, autoreconnect=True
@@ -34,10 +43,12 @@ class Link:
 
     def send(self, msg: Message) -> None:
         try:
-            self.conn.mav.send(msg)
+            self.conn.mav.send(msg)  # packs with the next sequence number, writes, advances it
             self.sent += 1
         except OSError:
-            pass  # a udpin link that has not heard its vehicle yet has nowhere to send
+            return  # a udpin link that has not heard its vehicle yet has nowhere to send
+        if self.tap is not None:
+            self.tap("out", self.sysid, bytes(msg.get_msgbuf()), time.time())
 
     def receive(self) -> list[Message]:
         out: list[Message] = []
@@ -52,6 +63,8 @@ class Link:
             if msg.get_type() == "BAD_DATA":
                 self.bad += 1
                 continue
+            if self.tap is not None:
+                self.tap("in", self.sysid, bytes(msg.get_msgbuf()), time.time())
             out.append(msg)
         return out
 

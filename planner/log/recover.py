@@ -1,0 +1,69 @@
+"""``planner log recover``: a complete, indexed copy of a log whose writer never finished.
+
+Every record the truncated file still holds is copied in order into a new file written by the
+``mcap`` library's ``Writer``, which adds the chunk and message indexes and the summary.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from mcap.records import Attachment, Channel, Message, Metadata, Schema
+from mcap.writer import CompressionType, Writer
+
+from planner.log import records as r
+from planner.log.reader import LogStream
+from planner.log.writer import CHUNK_BYTES, LogError
+
+
+@dataclass(frozen=True)
+class Recovered:
+    messages: int
+    truncated: bool
+    problem: str
+
+
+def recover(source: str | Path, target: str | Path) -> Recovered:
+    """Copy what ``source`` holds into ``target`` with a summary; the source is never changed."""
+    source, target = Path(source), Path(target)
+    stream = LogStream(source)
+    if target.resolve() == source.resolve():
+        raise LogError(f"{target}: the recovered copy must not overwrite the log it is made from")
+    schema_ids: dict[int, int] = {}
+    channel_ids: dict[int, int] = {}
+    messages = 0
+    try:
+        out = target.open("wb")
+    except OSError as exc:
+        raise LogError(f"{target}: cannot write ({exc.strerror or exc})") from None
+    with out:
+        writer = Writer(out, chunk_size=CHUNK_BYTES * 16, compression=CompressionType.ZSTD)
+        writer.start(profile=r.PROFILE, library="planner log recover")
+        for record in stream:
+            if isinstance(record, Schema) and record.id not in schema_ids:
+                schema_ids[record.id] = writer.register_schema(record.name, record.encoding, record.data)
+            elif isinstance(record, Channel) and record.id not in channel_ids:
+                channel_ids[record.id] = writer.register_channel(
+                    record.topic,
+                    record.message_encoding,
+                    schema_ids.get(record.schema_id, 0),
+                    record.metadata,
+                )
+            elif isinstance(record, Message) and record.channel_id in channel_ids:
+                writer.add_message(
+                    channel_ids[record.channel_id],
+                    record.log_time,
+                    record.data,
+                    record.publish_time,
+                    record.sequence,
+                )
+                messages += 1
+            elif isinstance(record, Attachment):
+                writer.add_attachment(
+                    record.create_time, record.log_time, record.name, record.media_type, record.data
+                )
+            elif isinstance(record, Metadata):
+                writer.add_metadata(record.name, record.metadata)
+        writer.finish()
+    return Recovered(messages, stream.truncated or not stream.indexed, stream.problem)

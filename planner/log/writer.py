@@ -1,0 +1,284 @@
+"""The flight log writer: every MAVLink frame, decoded copies, map layers and the planner's record.
+
+Chunked and zstd-compressed by the ``mcap`` library, with its summary and indexes when the file is
+finished. Crash safety: chunks are small and the writer flushes at least every ``flush_s`` wall
+seconds, so a process killed with SIGKILL leaves every chunk but the last second or so readable;
+``close()`` (also on Ctrl-C or an exception, through ``with``) writes the summary.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import threading
+import time
+from pathlib import Path
+from types import TracebackType
+from typing import IO, Any
+
+from mcap.writer import CompressionType, Writer
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from planner.engine import ClassicalCSA
+from planner.log import records as r
+from planner.loop import Generation
+from planner.mission.geo import to_geodetic
+from planner.mission.schema import Mission
+
+CHUNK_BYTES = 64 * 1024
+FLUSH_S = 0.5
+
+
+class LogError(RuntimeError):
+    """A log that cannot be written or read; the message names the file and the reason."""
+
+
+class MissionLog:
+    """One mission's MCAP file. Not thread-safe by design need, but locked: taps, events and the
+    observer all run in the ground station's thread, and the lock makes a stray caller harmless."""
+
+    def __init__(
+        self,
+        path: Path,
+        mission: Mission,
+        mission_text: str,
+        info: r.RunInfo,
+        chunk_bytes: int = CHUNK_BYTES,
+        flush_s: float = FLUSH_S,
+    ) -> None:
+        self.path = path
+        self.mission = mission
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            self._file: IO[bytes] = path.open("wb")
+        except OSError as exc:
+            raise LogError(f"{path}: cannot write the log ({exc.strerror or exc})") from None
+        self._writer = Writer(self._file, chunk_size=chunk_bytes, compression=CompressionType.ZSTD)
+        self._writer.start(profile=r.PROFILE, library=f"planner {info.planner_version}")
+        self._lock = threading.Lock()
+        self._flush_s = flush_s
+        self._last_flush = time.monotonic()
+        self._schemas: dict[str, int] = {}
+        self._channels: dict[str, int] = {}
+        self._counters: dict[int, int] = {}
+        self._parser = mav.MAVLink(None)
+        self._parser.robust_parsing = True
+        self.closed = False
+        now = time.time_ns()
+        self._writer.add_attachment(now, now, r.MISSION_ATTACHMENT, "application/toml", mission_text.encode())
+        self._writer.add_metadata(r.RUN_METADATA, info.to_metadata())
+        self._writer.add_metadata(r.PARAMETERS_METADATA, _parameters(mission))
+        self._map(None, now)
+        self._writer.flush()
+
+    # -- channels ----------------------------------------------------------------------------------
+
+    def _schema(self, schema: dict[str, Any]) -> int:
+        name = schema["title"]
+        if name not in self._schemas:
+            self._schemas[name] = self._writer.register_schema(
+                name, "jsonschema", json.dumps(schema).encode()
+            )
+        return self._schemas[name]
+
+    def _channel(
+        self, topic: str, encoding: str, schema_id: int, metadata: dict[str, str] | None = None
+    ) -> int:
+        if topic not in self._channels:
+            self._channels[topic] = self._writer.register_channel(topic, encoding, schema_id, metadata or {})
+        return self._channels[topic]
+
+    def _json(self, topic: str, schema: dict[str, Any], data: Any, log_ns: int) -> None:
+        channel = self._channel(topic, "json", self._schema(schema))
+        self._add(channel, r.dumps(data), log_ns)
+
+    def _add(self, channel: int, data: bytes, log_ns: int, sequence: int | None = None) -> None:
+        if sequence is None:
+            sequence = self._counters.get(channel, 0)
+            self._counters[channel] = sequence + 1
+        self._writer.add_message(channel, log_ns, data, log_ns, sequence)
+        if time.monotonic() - self._last_flush >= self._flush_s:
+            self.flush()
+
+    def flush(self) -> None:
+        """End the current chunk and hand it to the OS: what a SIGKILL cannot take away."""
+        self._writer.flush()
+        self._last_flush = time.monotonic()
+
+    # -- what the ground station sees ----------------------------------------------------------------
+
+    def tap(self, direction: str, sysid: int, frame: bytes, wall_s: float) -> None:
+        """One MAVLink frame crossing a vehicle's link (``planner.mavlink.link.Tap``)."""
+        with self._lock:
+            if self.closed:
+                return
+            log_ns = int(wall_s * 1e9)
+            topic = r.frame_topic(sysid, direction)
+            channel = self._channel(topic, r.FRAME_ENCODING, 0, {"sysid": str(sysid), "direction": direction})
+            seq = frame[4] if frame[:1] == b"\xfd" else frame[2]
+            self._add(channel, frame, log_ns, seq)
+            self._decoded(direction, sysid, frame, log_ns)
+
+    def _decoded(self, direction: str, sysid: int, frame: bytes, log_ns: int) -> None:
+        try:
+            msg = self._parser.decode(bytearray(frame))
+        except Exception:  # pymavlink raises its own MAVError and assorted others; the raw frame is logged
+            return
+        kind = msg.get_type()
+        try:
+            schema = r.message_schema(kind)
+        except (AttributeError, KeyError):
+            return
+        self._json(r.decoded_topic(sysid, direction, kind), schema, r.decoded_json(msg), log_ns)
+        if kind == "GLOBAL_POSITION_INT" and direction == "in" and msg.get_srcSystem() == sysid:
+            fix = {
+                "timestamp": {"sec": log_ns // 1_000_000_000, "nsec": log_ns % 1_000_000_000},
+                "frame_id": f"vehicle{sysid}",
+                "latitude": msg.lat / 1e7,
+                "longitude": msg.lon / 1e7,
+                "altitude": msg.alt / 1000.0,
+                "position_covariance": [0.0] * 9,
+                "position_covariance_type": 0,
+            }
+            self._json(r.fix_topic(sysid), r.LOCATION_FIX_SCHEMA, fix, log_ns)
+
+    def event(self, text: str) -> None:
+        with self._lock:
+            if not self.closed:
+                self._json(r.EVENT_TOPIC, r.EVENT_SCHEMA, {"text": text}, time.time_ns())
+
+    def generation(self, g: Generation, engine: ClassicalCSA) -> None:
+        """The planner's record of one generation, and the map as it stands after it."""
+        with self._lock:
+            if self.closed:
+                return
+            now = time.time_ns()
+            self._json(
+                r.GENERATION_TOPIC,
+                r.GENERATION_SCHEMA,
+                generation_record(g, engine, self.mission).to_json(),
+                now,
+            )
+            self._map(engine, now)
+
+    def result(self, data: dict[str, Any]) -> None:
+        with self._lock:
+            if not self.closed:
+                self._json(r.RESULT_TOPIC, r.RESULT_SCHEMA, data, time.time_ns())
+
+    def _map(self, engine: ClassicalCSA | None, log_ns: int) -> None:
+        self._json(
+            r.MAP_TOPIC, r.GEOJSON_SCHEMA, {"geojson": json.dumps(site_geojson(self.mission, engine))}, log_ns
+        )
+
+    # -- the end -------------------------------------------------------------------------------------
+
+    def close(self) -> None:
+        """Write the summary and indexes; idempotent."""
+        with self._lock:
+            if self.closed:
+                return
+            self.closed = True
+            try:
+                self._writer.finish()
+            finally:
+                self._file.close()
+
+    def __enter__(self) -> MissionLog:
+        return self
+
+    def __exit__(
+        self, kind: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None
+    ) -> None:
+        self.close()
+
+
+def generation_record(g: Generation, engine: ClassicalCSA, mission: Mission) -> r.GenerationRecord:
+    best = engine.best
+    territories = tuple(t.to_dict() for t in getattr(engine, "territories", []))
+    return r.GenerationRecord(
+        generation=g.targets.generation,
+        robot_ids=tuple(int(i) for i in g.targets.robot_ids),
+        targets=tuple((float(x), float(y)) for x, y in g.targets.positions),
+        reported_ids=tuple(int(i) for i in g.report.robot_ids),
+        positions=tuple((float(x), float(y)) for x, y in g.report.positions),
+        readings=tuple(float(v) for v in g.report.readings),
+        distances=tuple(float(d) for d in g.report.distances),
+        elapsed_s=float(g.report.elapsed_s),
+        rejoined=tuple(int(i) for i in g.report.rejoined),
+        search_time_s=float(g.search_time_s),
+        best=None
+        if best is None
+        else {"position": [float(best[0][0]), float(best[0][1])], "reading": float(best[1])},
+        territories=territories,
+        declared_sources=tuple(declared_sources(engine, mission)),
+    )
+
+
+def declared_sources(engine: ClassicalCSA, mission: Mission) -> list[dict[str, float]]:
+    out = []
+    for t in getattr(engine, "territories", []):
+        (x, y), reading = t.source, t.source_reading
+        lat, lon, _ = to_geodetic(mission.site.origin, x, y, 0.0)
+        out.append(
+            {"x": float(x), "y": float(y), "lat": float(lat), "lon": float(lon), "concentration": reading}
+        )
+    return out
+
+
+def _lonlat(mission: Mission, x: float, y: float) -> list[float]:
+    lat, lon, _ = to_geodetic(mission.site.origin, x, y, 0.0)
+    return [round(float(lon), 8), round(float(lat), 8)]
+
+
+def _square(mission: Mission, cx: float, cy: float, half: float) -> list[list[float]]:
+    corners = [(cx - half, cy - half), (cx + half, cy - half), (cx + half, cy + half), (cx - half, cy + half)]
+    ring = [_lonlat(mission, x, y) for x, y in corners]
+    return [*ring, ring[0]]
+
+
+def site_geojson(mission: Mission, engine: ClassicalCSA | None) -> dict[str, Any]:
+    """The search area, the territories' squares and the declared sources, for Foxglove's map panel."""
+    a = mission.area
+    area = [
+        _lonlat(mission, x, y)
+        for x, y in ((a.x_min, a.y_min), (a.x_max, a.y_min), (a.x_max, a.y_max), (a.x_min, a.y_max))
+    ]
+    features: list[dict[str, Any]] = [
+        {
+            "type": "Feature",
+            "properties": {"name": "search area", "style": {"color": "#3070ff", "fill": False}},
+            "geometry": {"type": "Polygon", "coordinates": [[*area, area[0]]]},
+        }
+    ]
+    half = mission.algorithm.territory_side / 2.0
+    for k, t in enumerate(getattr(engine, "territories", []) if engine is not None else []):
+        features.append(
+            {
+                "type": "Feature",
+                "properties": {"name": f"territory {k + 1}", "style": {"color": "#ff8000"}},
+                "geometry": {
+                    "type": "MultiPolygon",
+                    "coordinates": [[_square(mission, x, y, half)] for x, y in t.squares],
+                },
+            }
+        )
+        features.append(
+            {
+                "type": "Feature",
+                "properties": {"name": f"declared source {k + 1}", "concentration": t.source_reading},
+                "geometry": {"type": "Point", "coordinates": _lonlat(mission, *t.source)},
+            }
+        )
+    return {"type": "FeatureCollection", "features": features}
+
+
+def _parameters(mission: Mission) -> dict[str, str]:
+    """The mission as resolved (defaults filled in), one JSON value per section."""
+    out = {}
+    for f in dataclasses.fields(mission):
+        value = getattr(mission, f.name)
+        out[f.name] = json.dumps(
+            dataclasses.asdict(value) if dataclasses.is_dataclass(value) else value, default=str
+        )
+    return out
