@@ -1,0 +1,101 @@
+"""Crash safety: `planner run --log` killed with SIGKILL mid-mission leaves a readable log, which
+`planner replay` reports as truncated and `planner log recover` turns into an indexed file."""
+
+from __future__ import annotations
+
+import json
+import os
+import select
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from mcap.reader import make_reader
+
+from planner.log.reader import read_log
+
+ROOT = Path(__file__).resolve().parent.parent
+SITE = ROOT / "tests" / "data" / "gs-two-sources.toml"
+
+
+def _children(pid: int) -> list[int]:
+    with open(f"/proc/{pid}/task/{pid}/children") as f:
+        return [int(p) for p in f.read().split()]
+
+
+def _end(pid: int) -> None:
+    """Stop a process this test started (the mock vehicles its killed planner can no longer stop)."""
+    try:
+        fd = os.pidfd_open(pid)
+    except ProcessLookupError:
+        return
+    try:
+        os.kill(pid, signal.SIGTERM)
+        if not select.select([fd], [], [], 10.0)[0]:
+            os.kill(pid, signal.SIGKILL)
+            select.select([fd], [], [], 10.0)
+    except ProcessLookupError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def _planner(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "planner.cli", *args], capture_output=True, text=True, timeout=60, cwd=ROOT
+    )
+
+
+def test_a_sigkilled_run_leaves_a_log_that_replays_as_truncated_and_recovers(tmp_path):
+    log_path = tmp_path / "killed.mcap"
+    child = subprocess.Popen(
+        [sys.executable, "-m", "planner.cli", "run", str(SITE), "--seed", "2", "--log", str(log_path)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+    )
+    mocks: list[int] = []
+    try:
+        assert child.stderr is not None
+        for line in child.stderr:  # the live view prints every tenth generation when not on a terminal
+            if line.startswith("generation 10,"):
+                break
+        else:
+            pytest.fail("the mission never reached generation 10")
+        mocks = _children(child.pid)
+        child.send_signal(signal.SIGKILL)
+        child.wait(timeout=30)
+    finally:
+        child.kill()
+        child.wait(timeout=30)
+        for pid in mocks:
+            _end(pid)
+    assert child.returncode == -signal.SIGKILL
+
+    log = read_log(log_path)
+    assert log.truncated and not log.indexed
+    # the time-based flush: what was logged up to about half a second before the kill is there
+    assert len(log.generations) >= 6, len(log.generations)
+    assert log.run is not None and log.mission_text == SITE.read_text()
+
+    replay = _planner("replay", str(log_path), "--json", "--verify")
+    assert replay.returncode == 0, replay.stderr
+    data = json.loads(replay.stdout)
+    assert data["truncated"] and not data["complete"] and data["problem"]
+    assert data["verify"]["ok"] and data["verify"]["generations"] == len(log.generations)
+    text = _planner("replay", str(log_path))
+    assert "TRUNCATED" in text.stdout
+
+    out = tmp_path / "recovered.mcap"
+    rec = _planner("log", "recover", str(log_path), str(out))
+    assert rec.returncode == 0, rec.stderr
+    assert "it was truncated" in rec.stdout
+    with out.open("rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and summary.statistics is not None
+    assert summary.statistics.message_count == log.message_count
+    recovered = read_log(out)
+    assert not recovered.truncated and recovered.generations == log.generations
