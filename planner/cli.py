@@ -110,6 +110,13 @@ def build_parser() -> argparse.ArgumentParser:
     replay.add_argument("log", type=Path, help="flight log (MCAP)")
     replay.add_argument("--json", action="store_true", help="print one JSON object instead of text")
     replay.add_argument("--verify", action="store_true", help="re-run the engine and compare every target")
+    replay.add_argument(
+        "--plot",
+        type=Path,
+        metavar="OUT",
+        help="draw the site map (.png, .svg or .pdf): plume, tracks, territories, declared and true sources",
+    )
+    replay.add_argument("--at", type=_int_at_least(0), metavar="GEN", help="plot up to generation GEN")
     replay.set_defaults(handler=_replay, needs_mission=False)
 
     log = commands.add_parser("log", help="flight log tools", description="Flight log tools.")
@@ -231,6 +238,7 @@ def _run(args: argparse.Namespace, mission: Mission) -> int:
 
 
 def _replay(args: argparse.Namespace) -> int:
+    from planner.log import LogError
     from planner.log.reader import read_log
     from planner.log.replay import summary, verify
     from planner.log.show import print_log_summary
@@ -245,10 +253,18 @@ def _replay(args: argparse.Namespace) -> int:
             "divergence": None if check.divergence is None else str(check.divergence),
             "note": check.note,
         }
+    if args.at is not None and args.plot is None:
+        raise LogError("--at needs --plot")
+    if args.plot is not None:
+        from planner.log.plot import plot_log
+
+        data["plot"] = {"path": str(args.plot), "generation": plot_log(log, args.plot, args.at)}
     if args.json:
         print(json.dumps(data))
     else:
         print_log_summary(data)
+        if args.plot is not None:
+            print(f"  plot        {args.plot} (generation {data['plot']['generation']})")
     if args.verify and not data["verify"]["ok"]:
         if not args.json:
             print(f"planner replay: diverged at {data['verify']['divergence']}", file=sys.stderr)

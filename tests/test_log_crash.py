@@ -99,3 +99,37 @@ def test_a_sigkilled_run_leaves_a_log_that_replays_as_truncated_and_recovers(tmp
     assert summary.statistics.message_count == log.message_count
     recovered = read_log(out)
     assert not recovered.truncated and recovered.generations == log.generations
+
+
+def test_ctrl_c_finishes_the_log_with_its_summary(tmp_path):
+    log_path = tmp_path / "interrupted.mcap"
+    child = subprocess.Popen(
+        [sys.executable, "-m", "planner.cli", "run", str(SITE), "--seed", "4", "--log", str(log_path)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+    )
+    try:
+        assert child.stderr is not None
+        for line in child.stderr:
+            if line.startswith("generation 10,"):
+                break
+        else:
+            pytest.fail("the mission never reached generation 10")
+        child.send_signal(signal.SIGINT)
+        _, rest = child.communicate(timeout=120)
+    finally:
+        child.kill()
+        child.wait(timeout=30)
+    assert child.returncode == 130, rest
+    log = read_log(log_path)
+    assert not log.truncated and log.indexed, log.problem
+    assert log.result is not None and log.result["stopped_by"] == "interrupted"
+    assert any("interrupted: bringing the vehicles home" in e for e in log.events)
+    # the vehicles were brought home after the interruption, and that traffic is in the log too
+    assert any(e.startswith("returning 16 vehicle(s)") for e in log.events)
+    replay = _planner("replay", str(log_path), "--json", "--verify")
+    assert replay.returncode == 0, replay.stderr
+    data = json.loads(replay.stdout)
+    assert data["complete"] and data["stopped_by"] == "interrupted" and data["verify"]["ok"]
