@@ -117,6 +117,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="draw the site map (.png, .svg or .pdf): plume, tracks, territories, declared and true sources",
     )
     replay.add_argument("--at", type=_int_at_least(0), metavar="GEN", help="plot up to generation GEN")
+    replay.add_argument(
+        "--to",
+        metavar="CONNECTION",
+        help="re-send the vehicles' logged telemetry to this MAVLink endpoint (e.g. udpout:127.0.0.1:14550)",
+    )
+    replay.add_argument(
+        "--rate", type=_float_above(0), default=1.0, metavar="X", help="--to at X times real time (1)"
+    )
     replay.set_defaults(handler=_replay, needs_mission=False)
 
     log = commands.add_parser("log", help="flight log tools", description="Flight log tools.")
@@ -130,6 +138,15 @@ def build_parser() -> argparse.ArgumentParser:
     recover.add_argument("log", type=Path, help="flight log (MCAP), complete or truncated")
     recover.add_argument("out", type=Path, help="the recovered copy (MCAP)")
     recover.set_defaults(handler=_recover, needs_mission=False)
+    export = log_commands.add_parser(
+        "export",
+        help="write the logged MAVLink stream as a tlog",
+        description="Write every MAVLink frame of LOG (both directions, in time order) as a telemetry log "
+        "(.tlog) that MAVProxy, Mission Planner and pymavlink's tools read.",
+    )
+    export.add_argument("log", type=Path, help="flight log (MCAP), complete or truncated")
+    export.add_argument("--tlog", type=Path, required=True, metavar="OUT", help="the telemetry log to write")
+    export.set_defaults(handler=_export, needs_mission=False)
 
     check = commands.add_parser(
         "check", help="validate a mission file without flying", description="Validate MISSION."
@@ -265,6 +282,14 @@ def _replay(args: argparse.Namespace) -> int:
         print_log_summary(data)
         if args.plot is not None:
             print(f"  plot        {args.plot} (generation {data['plot']['generation']})")
+    if args.to is not None:
+        from planner.log.restream import restream
+
+        if not args.json:
+            print(f"  re-sending the vehicles' telemetry to {args.to} at {args.rate:g}x real time")
+        sent = restream(args.log, args.to, args.rate)
+        if not args.json:
+            print(f"  sent {sent} frames")
     if args.verify and not data["verify"]["ok"]:
         if not args.json:
             print(f"planner replay: diverged at {data['verify']['divergence']}", file=sys.stderr)
@@ -278,6 +303,14 @@ def _recover(args: argparse.Namespace) -> int:
     done = recover(args.log, args.out)
     state = f"it was truncated: {done.problem}" if done.truncated else "it was complete"
     print(f"{args.out}: {done.messages} messages recovered from {args.log} ({state})")
+    return 0
+
+
+def _export(args: argparse.Namespace) -> int:
+    from planner.log.export import export_tlog
+
+    count = export_tlog(args.log, args.tlog)
+    print(f"{args.tlog}: {count} frames from {args.log}")
     return 0
 
 

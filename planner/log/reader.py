@@ -209,3 +209,25 @@ def read_log(path: str | Path, keep_frames: bool = False) -> LogContents:
         message_count=total,
         frames=frames,
     )
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One logged MAVLink frame: when the ground station sent or received it, on which link."""
+
+    log_ns: int
+    sysid: int
+    direction: str
+    sequence: int
+    data: bytes
+
+
+def iter_frames(path: str | Path, directions: tuple[str, ...] = r.DIRECTIONS) -> Iterator[Frame]:
+    """The raw frames in file order (the log's time order), from a complete or truncated log."""
+    stream = LogStream(path)
+    for record in stream:
+        if isinstance(record, Message):
+            channel = stream.channels.get(record.channel_id)
+            link = None if channel is None else r.parse_frame_topic(channel.topic)
+            if link is not None and link[1] in directions:
+                yield Frame(record.log_time, link[0], link[1], record.sequence, bytes(record.data))
