@@ -294,3 +294,21 @@ def test_replay_cli_summary_json_and_verify(simulated, tmp_path):
     bad = _planner("replay", str(tampered), "--verify")
     assert bad.returncode == 1
     assert "generation 5, vehicle" in bad.stderr and "logged (" in bad.stderr and "replayed (" in bad.stderr
+
+
+def test_the_indexed_fast_path_reads_what_the_linear_reader_reads(simulated):
+    fast, linear = read_log(simulated), read_log(simulated, keep_frames=True)
+    assert fast.indexed and linear.indexed and not fast.truncated and not linear.truncated
+    for name in (
+        "generations",
+        "events",
+        "result",
+        "message_count",
+        "start_ns",
+        "end_ns",
+        "run",
+        "mission_text",
+    ):
+        assert getattr(fast, name) == getattr(linear, name), name
+    assert [(c.topic, c.messages) for c in fast.channels] == [(c.topic, c.messages) for c in linear.channels]
+    assert summary(fast) == summary(linear)

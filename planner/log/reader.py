@@ -8,21 +8,29 @@ everything before it is kept.
 
 from __future__ import annotations
 
+import io
 import json
+import struct
 from collections import Counter
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import lz4.frame
+import zstandard
+from mcap.data_stream import ReadDataStream
+from mcap.reader import make_reader
 from mcap.records import (
     Attachment,
     Channel,
+    Chunk,
     DataEnd,
     Footer,
     Header,
     McapRecord,
     Message,
+    MessageIndex,
     Metadata,
     Schema,
 )
@@ -101,6 +109,7 @@ class ChannelCount:
     schema: str
     messages: int
     bytes: int
+    """Payload bytes (-1 when read through the summary, which does not count them)."""
 
 
 @dataclass(frozen=True)
@@ -132,9 +141,21 @@ class LogContents:
         return (self.end_ns - self.start_ns) / 1e9
 
 
+PLANNER_TOPICS = (r.GENERATION_TOPIC, r.EVENT_TOPIC, r.RESULT_TOPIC)
+
+
 def read_log(path: str | Path, keep_frames: bool = False) -> LogContents:
-    """Read everything replay uses; a truncated log gives what it holds, with ``truncated`` set."""
+    """Read everything replay uses; a truncated log gives what it holds, with ``truncated`` set.
+
+    A complete log is read through its indexes: only the planner's own records are decoded, the
+    MAVLink frames are counted from the summary's statistics (tens of times faster than reading every
+    record). A truncated one, or one whose frames are wanted, is read front to back.
+    """
     stream = LogStream(path)
+    if not keep_frames:
+        indexed = _read_indexed(stream.path)
+        if indexed is not None:
+            return indexed
     library = ""
     mission_text: str | None = None
     run: r.RunInfo | None = None
@@ -209,6 +230,99 @@ def read_log(path: str | Path, keep_frames: bool = False) -> LogContents:
         message_count=total,
         frames=frames,
     )
+
+
+def _read_indexed(path: Path) -> LogContents | None:
+    """The fast path for a complete log; None when it has no usable summary (read it linearly then)."""
+    try:
+        with path.open("rb") as f:
+            reader = make_reader(f)
+            summary = reader.get_summary()
+            if summary is None or summary.statistics is None or not summary.chunk_indexes:
+                return None
+            library = reader.get_header().library
+            attachments = {a.name: a.data for a in reader.iter_attachments()}
+            metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+            wanted = {cid: c.topic for cid, c in summary.channels.items() if c.topic in PLANNER_TOPICS}
+            found: list[tuple[int, int, str, bytes]] = []
+            for chunk_index in summary.chunk_indexes:
+                offsets = [
+                    chunk_index.message_index_offsets[c]
+                    for c in wanted
+                    if c in chunk_index.message_index_offsets
+                ]
+                if not offsets:
+                    continue
+                f.seek(chunk_index.chunk_start_offset + 1 + 8)
+                data = _chunk_bytes(Chunk.read(ReadDataStream(f)))
+                for offset in offsets:
+                    f.seek(offset)
+                    head = ReadDataStream(f)
+                    head.read1(), head.read8()
+                    for _, at in MessageIndex.read(head).records:
+                        length = struct.unpack_from("<Q", data, at + 1)[0]
+                        message = Message.read(
+                            ReadDataStream(io.BytesIO(data[at + 9 : at + 9 + length])), length
+                        )
+                        found.append(
+                            (chunk_index.chunk_start_offset, at, wanted[message.channel_id], message.data)
+                        )
+    except Exception:  # any damage the summary does not show: the linear reader says what it is
+        return None
+    found.sort()
+    generations, events, result = [], [], None
+    for _, _, topic, payload in found:
+        if topic == r.GENERATION_TOPIC:
+            generations.append(r.GenerationRecord.from_json(json.loads(payload)))
+        elif topic == r.EVENT_TOPIC:
+            events.append(json.loads(payload)["text"])
+        else:
+            result = json.loads(payload)
+    stats = summary.statistics
+    channels = tuple(
+        ChannelCount(
+            c.topic,
+            c.message_encoding,
+            summary.schemas[c.schema_id].name if c.schema_id in summary.schemas else "",
+            stats.channel_message_counts.get(cid, 0),
+            -1,
+        )
+        for cid, c in sorted(summary.channels.items())
+    )
+    mission = attachments.get(r.MISSION_ATTACHMENT)
+    run = None
+    if r.RUN_METADATA in metadata:
+        try:
+            run = r.RunInfo.from_metadata(metadata[r.RUN_METADATA])
+        except (KeyError, ValueError):
+            run = None
+    return LogContents(
+        path=path,
+        library=library,
+        mission_text=None if mission is None else mission.decode("utf-8", errors="replace"),
+        run=run,
+        parameters=metadata.get(r.PARAMETERS_METADATA, {}),
+        channels=channels,
+        generations=tuple(generations),
+        events=tuple(events),
+        result=result,
+        start_ns=stats.message_start_time if stats.message_count else None,
+        end_ns=stats.message_end_time if stats.message_count else None,
+        truncated=False,
+        problem="",
+        indexed=True,
+        message_count=stats.message_count,
+    )
+
+
+def _chunk_bytes(chunk: Chunk) -> bytes:
+    if chunk.compression == "zstd":
+        return zstandard.decompress(chunk.data, chunk.uncompressed_size)
+    if chunk.compression == "lz4":
+        return lz4.frame.decompress(chunk.data)
+    if chunk.compression:
+        raise LogError(f"unsupported chunk compression {chunk.compression!r}")
+    return chunk.data
 
 
 @dataclass(frozen=True)
