@@ -13,6 +13,7 @@ One module for the layout so the writer, the reader, replay and recover agree on
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from dataclasses import dataclass
@@ -168,8 +169,11 @@ RESULT_SCHEMA: dict[str, Any] = {
 _JSON_TYPES = {"float": "number", "double": "number", "char": "string"}
 
 
+@functools.cache
 def message_schema(message_type: str) -> dict[str, Any]:
-    """A JSON Schema for one MAVLink message type, from pymavlink's definition (units as descriptions)."""
+    """A JSON Schema for one MAVLink message type, from pymavlink's definition (units as descriptions).
+
+    Cached: the writer asks for it with every frame. Do not modify the returned dict."""
     cls = mav.mavlink_map[getattr(mav, f"MAVLINK_MSG_ID_{message_type}")]
     lengths = dict(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))
     units = getattr(cls, "fieldunits_by_name", {}) or {}

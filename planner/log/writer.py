@@ -61,6 +61,8 @@ class MissionLog:
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._counters: dict[int, int] = {}
+        self._decoded_channels: dict[tuple[int, str, str], int] = {}
+        """(sysid, direction, message type) -> channel: the per-frame lookup without formatting a topic."""
         self._parser = mav.MAVLink(None)
         self._parser.robust_parsing = True
         self.closed = False
@@ -125,11 +127,16 @@ class MissionLog:
         except Exception:  # pymavlink raises its own MAVError and assorted others; the raw frame is logged
             return
         kind = msg.get_type()
-        try:
-            schema = r.message_schema(kind)
-        except (AttributeError, KeyError):
-            return
-        self._json(r.decoded_topic(sysid, direction, kind), schema, r.decoded_json(msg), log_ns)
+        key = (sysid, direction, kind)
+        channel = self._decoded_channels.get(key)
+        if channel is None:
+            try:
+                schema = r.message_schema(kind)
+            except (AttributeError, KeyError):
+                return
+            channel = self._channel(r.decoded_topic(sysid, direction, kind), "json", self._schema(schema))
+            self._decoded_channels[key] = channel
+        self._add(channel, r.dumps(r.decoded_json(msg)), log_ns)
         if kind == "GLOBAL_POSITION_INT" and direction == "in" and msg.get_srcSystem() == sysid:
             fix = {
                 "timestamp": {"sec": log_ns // 1_000_000_000, "nsec": log_ns % 1_000_000_000},
