@@ -11,14 +11,19 @@ from typing import Any
 
 import numpy as np
 
-from planner.engine.config import SearchConfig
+from planner.engine.config import GSOConfig, SearchConfig
 from planner.engine.cuckoo import ClassicalCSA, Targets
 from planner.engine.geometry import Rect
+from planner.engine.gso import GlowwormSwarm
 from planner.engine.improved import ImprovedCSA
 from planner.engine.territory import AreaExhausted, Territory
 
 Engine = ClassicalCSA
-ENGINES: dict[str, type[ClassicalCSA]] = {"classical": ClassicalCSA, "improved": ImprovedCSA}
+ENGINES: dict[str, type[ClassicalCSA]] = {
+    "classical": ClassicalCSA,
+    "improved": ImprovedCSA,
+    "gso": GlowwormSwarm,
+}
 
 
 def make_engine(
@@ -32,7 +37,10 @@ def make_engine(
 
 
 def engine_from_dict(data: dict[str, Any]) -> ClassicalCSA:
-    config = SearchConfig(**data["config"])
+    fields = dict(data["config"])
+    if isinstance(fields.get("gso"), dict):  # asdict() flattened the nested GSOConfig
+        fields["gso"] = GSOConfig(**fields["gso"])
+    config = SearchConfig(**fields)
     rng = np.random.Generator(getattr(np.random, data["rng"]["bit_generator"])())
     engine = make_engine(config, Rect(**data["area"]), Rect(**data["start"]), data["robot_ids"], rng)
     engine._load(data)
@@ -43,6 +51,8 @@ __all__ = [
     "AreaExhausted",
     "ClassicalCSA",
     "Engine",
+    "GSOConfig",
+    "GlowwormSwarm",
     "ImprovedCSA",
     "Rect",
     "SearchConfig",

@@ -1,4 +1,4 @@
-"""Parameters of the search engines, one frozen dataclass shared by the classical and improved CSA."""
+"""Parameters of the search engines: one frozen dataclass for the classical and improved CSA and GSO."""
 
 from __future__ import annotations
 
@@ -6,6 +6,40 @@ from dataclasses import dataclass
 from typing import Annotated, ClassVar, Literal
 
 from annotated_types import Ge, Gt, Le, Lt
+
+
+@dataclass(frozen=True, kw_only=True)
+class GSOConfig:
+    """Glowworm Swarm Optimization's own parameters (Krishnanand & Ghose's standard values).
+
+    Only the ``gso`` engine reads them; docs/algorithm.md says what each does.
+    """
+
+    __pydantic_config__: ClassVar = {"extra": "forbid"}
+
+    rho: Annotated[float, Gt(0), Lt(1)] = 0.4
+    """Luciferin decay: l <- (1 - rho) l + gamma J."""
+    gamma: Annotated[float, Gt(0)] = 0.6
+    """Luciferin gain per unit of reading J."""
+    beta: Annotated[float, Ge(0)] = 0.08
+    """Decision-range gain: r_d <- min(r_s, max(0, r_d + beta (n_t - |N|)))."""
+    n_t: Annotated[int, Ge(1)] = 5
+    """Desired number of neighbours."""
+    step: Annotated[float, Gt(0)] = 1.0
+    """s: distance a glowworm moves toward its chosen neighbour per generation, metres."""
+    l0: Annotated[float, Ge(0)] = 5.0
+    """Initial luciferin of every glowworm."""
+    initial_range: Annotated[float, Gt(0)] = 10.0
+    """r_0: initial decision range, metres."""
+    sensing_range: Annotated[float, Gt(0)] = 10.0
+    """r_s: maximum (sensing) range, the cap on the decision range, metres."""
+
+    def __post_init__(self) -> None:
+        if self.initial_range > self.sensing_range:
+            raise ValueError(
+                f"gso.initial_range ({self.initial_range}) must not exceed gso.sensing_range "
+                f"({self.sensing_range}): the decision range is capped at the sensing range"
+            )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -17,7 +51,7 @@ class SearchConfig:
 
     __pydantic_config__: ClassVar = {"extra": "forbid"}
 
-    name: Literal["classical", "improved"] = "improved"
+    name: Literal["classical", "improved", "gso"] = "improved"
     beta: Annotated[float, Gt(0), Lt(2)] = 1.5
     """Lévy exponent of Mantegna's algorithm (lambda = 1 + beta in equation (6))."""
     explore_step: Annotated[float, Gt(0)] = 3.0
@@ -50,6 +84,9 @@ class SearchConfig:
     """Step size of the large Lévy flight that chases robots out of territories, metres."""
     expulsion_retries: Annotated[int, Ge(1)] = 16
     """Flights tried per expelled robot before the deterministic fallback point is taken."""
+    gso: GSOConfig = GSOConfig()
+    """Parameters of the Glowworm Swarm Optimization peer (``name = "gso"``); n_hat,
+    territory_side and gas_threshold above set how it declares sources."""
 
     def __post_init__(self) -> None:
         if self.territory_margin >= self.territory_side / 2:

@@ -25,6 +25,9 @@ from planner.world.plume import Plume
 
 StopMode = Literal["requirement", "mission"]
 
+DECLARING = ("improved", "gso")
+"""Engines that declare sources and are held to the strict one-to-one requirement."""
+
 
 @dataclass(frozen=True)
 class TrialResult:
@@ -40,6 +43,12 @@ class TrialResult:
     missed_sources: int
     territory_fraction: float
     declared: tuple[tuple[float, float], ...]
+    matched_sources: tuple[int, ...] = ()
+    """Indices of the true sources (all of them, in mission order) that a declaration matched
+    one to one within b/2 at the end of the trial: the per-source recall. For the classical
+    CSA the declaration is its best."""
+    true_sources: int = 0
+    """How many sources the scenario has (the length of the per-source recall)."""
 
 
 def with_algorithm(mission: Mission, algorithm: str | None) -> Mission:
@@ -73,7 +82,7 @@ def build_trial(mission: Mission, seed: int, trial: int) -> tuple[ClassicalCSA, 
 
 def requirement_for(mission: Mission, plume: Plume) -> Callable[[ClassicalCSA], bool]:
     cfg = mission.algorithm
-    if cfg.name == "improved":
+    if cfg.name in DECLARING:
         return ImprovedRequirement(plume.sources_xy, cfg.territory_side)
     largest = plume.sources_xy[int(np.argmax(plume.rates))]
     return ClassicalRequirement(largest, cfg.territory_side, cfg.n_hat)
@@ -88,15 +97,17 @@ def score(
     success: bool,
 ) -> TrialResult:
     cfg = mission.algorithm
-    if cfg.name == "improved":
+    if cfg.name in DECLARING:
         declared, truth = engine.declared_sources, plume.sources_xy
-        fraction = engine.territory_fraction()  # type: ignore[attr-defined]
+        territory_fraction = getattr(engine, "territory_fraction", None)
+        fraction = territory_fraction() if territory_fraction is not None else 0.0
     else:
         best = engine.best
         declared = np.empty((0, 2)) if best is None else best[0][None, :]
         truth = plume.sources_xy[[int(np.argmax(plume.rates))]]
         fraction = 0.0
     m = match_sources(declared, truth, cfg.territory_side / 2)
+    recall = match_sources(declared, plume.sources_xy, cfg.territory_side / 2)
     return TrialResult(
         trial=trial,
         success=success,
@@ -110,6 +121,8 @@ def score(
         missed_sources=m.missed_sources,
         territory_fraction=fraction,
         declared=tuple((float(x), float(y)) for x, y in declared),
+        matched_sources=tuple(sorted(recall.matched_truth)),
+        true_sources=len(plume.sources_xy),
     )
 
 
@@ -177,6 +190,8 @@ class Summary:
     mean_false_declarations: float
     mean_missed_sources: float
     mean_territory_fraction: float
+    per_source_recall: tuple[float, ...] = ()
+    """Share of trials in which each true source (mission order) was matched at the end."""
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -220,4 +235,11 @@ def summarise(algorithm: str, results: list[TrialResult]) -> Summary:
         mean_false_declarations=float(np.mean([r.false_declarations for r in results])),
         mean_missed_sources=float(np.mean([r.missed_sources for r in results])),
         mean_territory_fraction=float(np.mean([r.territory_fraction for r in results])),
+        per_source_recall=_recall(results),
     )
+
+
+def _recall(results: list[TrialResult]) -> tuple[float, ...]:
+    """Share of trials that matched each true source at the end (trials of one scenario)."""
+    count = max((r.true_sources for r in results), default=0)
+    return tuple(sum(i in r.matched_sources for r in results) / len(results) for i in range(count))
