@@ -312,3 +312,27 @@ def test_the_indexed_fast_path_reads_what_the_linear_reader_reads(simulated):
         assert getattr(fast, name) == getattr(linear, name), name
     assert [(c.topic, c.messages) for c in fast.channels] == [(c.topic, c.messages) for c in linear.channels]
     assert summary(fast) == summary(linear)
+
+
+def test_ctrl_c_during_a_write_is_raised_after_the_record_is_complete(tmp_path):
+    import os
+    import signal
+
+    mission = load_mission(SITE)
+    info = r.RunInfo(1, (1,), "test", str(SITE), "2026-01-01T00:00:00Z")
+    path = tmp_path / "sigint.mcap"
+    with MissionLog(path, mission, SITE.read_text(), info) as log:
+        writer = log._writer
+        add = writer.add_message
+
+        def interrupted_add(*args, **kwargs):  # type: ignore[no-untyped-def]
+            os.kill(os.getpid(), signal.SIGINT)  # delivered at once, in the middle of the record
+            add(*args, **kwargs)
+
+        writer.add_message = interrupted_add
+        with pytest.raises(KeyboardInterrupt):
+            log.event("written whole")
+        writer.add_message = add
+        log.event("after")
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert read_log(path).events == ("written whole", "after")

@@ -8,12 +8,15 @@ seconds, so a process killed with SIGKILL leaves every chunk but the last second
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
+import signal
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
-from types import TracebackType
+from types import FrameType, TracebackType
 from typing import IO, Any
 
 from mcap.writer import CompressionType, Writer
@@ -66,12 +69,41 @@ class MissionLog:
         self._parser = mav.MAVLink(None)
         self._parser.robust_parsing = True
         self.closed = False
+        self._writing = False
+        self._interrupted = False
+        self._previous_sigint: object = None
+        if threading.current_thread() is threading.main_thread() and (
+            signal.getsignal(signal.SIGINT) is signal.default_int_handler
+        ):
+            self._previous_sigint = signal.signal(signal.SIGINT, self._on_sigint)
         now = time.time_ns()
         self._writer.add_attachment(now, now, r.MISSION_ATTACHMENT, "application/toml", mission_text.encode())
         self._writer.add_metadata(r.RUN_METADATA, info.to_metadata())
         self._writer.add_metadata(r.PARAMETERS_METADATA, _parameters(mission))
         self._map(None, now)
         self._writer.flush()
+
+    # -- Ctrl-C never lands inside a write -------------------------------------------------------
+
+    def _on_sigint(self, signum: int, frame: FrameType | None) -> None:
+        """A Ctrl-C in the middle of a record would leave a chunk whose index points at nothing: it is
+        raised as soon as the record is written instead."""
+        if self._writing:
+            self._interrupted = True
+        else:
+            raise KeyboardInterrupt
+
+    @contextlib.contextmanager
+    def _guard(self) -> Iterator[None]:
+        with self._lock:
+            self._writing = True
+            try:
+                yield
+            finally:
+                self._writing = False
+        if self._interrupted:
+            self._interrupted = False
+            raise KeyboardInterrupt
 
     # -- channels ----------------------------------------------------------------------------------
 
@@ -111,7 +143,7 @@ class MissionLog:
 
     def tap(self, direction: str, sysid: int, frame: bytes, wall_s: float) -> None:
         """One MAVLink frame crossing a vehicle's link (``planner.mavlink.link.Tap``)."""
-        with self._lock:
+        with self._guard():
             if self.closed:
                 return
             log_ns = int(wall_s * 1e9)
@@ -150,13 +182,13 @@ class MissionLog:
             self._json(r.fix_topic(sysid), r.LOCATION_FIX_SCHEMA, fix, log_ns)
 
     def event(self, text: str) -> None:
-        with self._lock:
+        with self._guard():
             if not self.closed:
                 self._json(r.EVENT_TOPIC, r.EVENT_SCHEMA, {"text": text}, time.time_ns())
 
     def generation(self, g: Generation, engine: ClassicalCSA) -> None:
         """The planner's record of one generation, and the map as it stands after it."""
-        with self._lock:
+        with self._guard():
             if self.closed:
                 return
             now = time.time_ns()
@@ -169,7 +201,7 @@ class MissionLog:
             self._map(engine, now)
 
     def result(self, data: dict[str, Any]) -> None:
-        with self._lock:
+        with self._guard():
             if not self.closed:
                 self._json(r.RESULT_TOPIC, r.RESULT_SCHEMA, data, time.time_ns())
 
@@ -182,7 +214,7 @@ class MissionLog:
 
     def close(self) -> None:
         """Write the summary and indexes; idempotent."""
-        with self._lock:
+        with self._guard():
             if self.closed:
                 return
             self.closed = True
@@ -190,6 +222,9 @@ class MissionLog:
                 self._writer.finish()
             finally:
                 self._file.close()
+                if self._previous_sigint is not None:
+                    signal.signal(signal.SIGINT, self._previous_sigint)  # type: ignore[arg-type]
+                    self._previous_sigint = None
 
     def __enter__(self) -> MissionLog:
         return self
