@@ -149,6 +149,31 @@ def test_the_log_has_its_summary_decoded_messages_and_location_fixes(flown):
     assert len(log.generations) == log.result["generations"] + 1  # generation 0 is the deployment
 
 
+def test_every_schema_of_the_flown_log_is_json_schema_and_its_messages_conform(flown):
+    jsonschema = pytest.importorskip("jsonschema")
+    from test_log_files import FOXGLOVE_LOCATION_FIX
+
+    _, _, _, path = flown
+    foxglove = jsonschema.Draft202012Validator(FOXGLOVE_LOCATION_FIX)
+    validators, checked = {}, {}
+    with path.open("rb") as f:
+        reader = make_reader(f)
+        for schema, channel, message in reader.iter_messages():
+            if schema is None:
+                continue
+            if schema.id not in validators:
+                doc = json.loads(schema.data)
+                jsonschema.Draft202012Validator.check_schema(doc)
+                validators[schema.id] = jsonschema.Draft202012Validator(doc)
+            if checked.get(channel.id, 0) < 20:  # the first few of every channel
+                data = json.loads(message.data)
+                validators[schema.id].validate(data)
+                if schema.name == "foxglove.LocationFix":
+                    foxglove.validate(data)
+                checked[channel.id] = checked.get(channel.id, 0) + 1
+    assert len(validators) > 15  # a schema per MAVLink message type seen, and the planner's own
+
+
 def test_verify_reproduces_the_flown_mission_and_catches_a_changed_reading(flown, tmp_path):
     from test_log_files import tamper_reading
 
