@@ -198,7 +198,8 @@ def _run(args: argparse.Namespace, mission: Mission) -> int:
 
     from planner.field import engine_summary, fly, mock_vehicles, write_result
     from planner.fleets.mavlink import FleetError
-    from planner.log import LogError, MissionLog
+    from planner.log import LogError
+    from planner.log.process import LogProcess
     from planner.log.records import RunInfo
     from planner.report import LiveView, print_sources
 
@@ -236,7 +237,7 @@ def _run(args: argparse.Namespace, mission: Mission) -> int:
                     time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
                 )
                 mission_text = Path(args.mission).read_text(encoding="utf-8")
-                with MissionLog(log_path, mission, mission_text, info) as log:
+                with LogProcess(log_path, mission, mission_text, info) as log:
                     view.event(f"flight log: {log_path}")
                     result = fly(mission, links, args.seed, view.event, observe, engines.append, log=log)
     except LogError as exc:

@@ -30,6 +30,7 @@ from planner.mission.schema import Mission, VehicleLink
 from planner.world.plume import Plume
 
 if TYPE_CHECKING:
+    from planner.log.process import LogProcess
     from planner.log.writer import MissionLog
 
 
@@ -170,7 +171,7 @@ def fly(
     events: Callable[[str], None],
     observer: Callable[[Generation], None] | None = None,
     engine_hook: Callable[[ClassicalCSA], None] | None = None,
-    log: MissionLog | None = None,
+    log: MissionLog | LogProcess | None = None,
 ) -> FieldResult:
     """Connect, prepare, search with the mission loop, and bring everything home, whatever happens.
 
@@ -211,7 +212,7 @@ def fly(
 
 
 def _logged(
-    log: MissionLog,
+    log: MissionLog | LogProcess,
     engine: ClassicalCSA,
     events: Callable[[str], None],
     observer: Callable[[Generation], None] | None,

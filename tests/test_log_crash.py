@@ -48,8 +48,16 @@ def _planner(*args: str) -> subprocess.CompletedProcess[str]:
     )
 
 
-def test_a_sigkilled_run_leaves_a_log_that_replays_as_truncated_and_recovers(tmp_path):
-    log_path = tmp_path / "killed.mcap"
+def _cmdline(pid: int) -> str:
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as f:
+            return f.read().replace(b"\0", b" ").decode()
+    except OSError:
+        return ""
+
+
+def _killed_run(log_path: Path, kill_writer: bool) -> None:
+    """`planner run --log` SIGKILLed after generation 10 (with its log writer process, or without)."""
     child = subprocess.Popen(
         [sys.executable, "-m", "planner.cli", "run", str(SITE), "--seed", "2", "--log", str(log_path)],
         stdout=subprocess.DEVNULL,
@@ -57,7 +65,7 @@ def test_a_sigkilled_run_leaves_a_log_that_replays_as_truncated_and_recovers(tmp
         text=True,
         cwd=ROOT,
     )
-    mocks: list[int] = []
+    others: list[int] = []
     try:
         assert child.stderr is not None
         for line in child.stderr:  # the live view prints every tenth generation when not on a terminal
@@ -65,16 +73,30 @@ def test_a_sigkilled_run_leaves_a_log_that_replays_as_truncated_and_recovers(tmp
                 break
         else:
             pytest.fail("the mission never reached generation 10")
-        mocks = _children(child.pid)
+        others = _children(child.pid)  # the mock vehicles, the log writer, multiprocessing's tracker
+        writers = [p for p in others if "spawn_main" in _cmdline(p)]
+        assert len(writers) == 1, [_cmdline(p) for p in others]
+        if kill_writer:  # the whole ground station at once, as a power cut would
+            os.kill(writers[0], signal.SIGKILL)
         child.send_signal(signal.SIGKILL)
         child.wait(timeout=30)
+        if not kill_writer:  # the writer sees the pipe close and finishes the file (bounded wait)
+            fd = os.pidfd_open(writers[0])
+            try:
+                assert select.select([fd], [], [], 30.0)[0], "the log writer did not finish"
+            finally:
+                os.close(fd)
     finally:
         child.kill()
         child.wait(timeout=30)
-        for pid in mocks:
+        for pid in others:
             _end(pid)
     assert child.returncode == -signal.SIGKILL
 
+
+def test_a_sigkilled_planner_and_log_writer_leave_a_log_that_replays_as_truncated_and_recovers(tmp_path):
+    log_path = tmp_path / "killed.mcap"
+    _killed_run(log_path, kill_writer=True)
     log = read_log(log_path)
     assert log.truncated and not log.indexed
     # the time-based flush: what was logged up to about half a second before the kill is there
@@ -99,6 +121,19 @@ def test_a_sigkilled_run_leaves_a_log_that_replays_as_truncated_and_recovers(tmp
     assert summary.statistics.message_count == log.message_count
     recovered = read_log(out)
     assert not recovered.truncated and recovered.generations == log.generations
+
+
+def test_a_sigkilled_planner_leaves_a_complete_log_written_by_its_writer_process(tmp_path):
+    log_path = tmp_path / "planner-killed.mcap"
+    _killed_run(log_path, kill_writer=False)
+    log = read_log(log_path)
+    assert not log.truncated and log.indexed, log.problem
+    assert log.result is None  # the planner never got to write one
+    assert len(log.generations) >= 10
+    replay = _planner("replay", str(log_path), "--json", "--verify")
+    assert replay.returncode == 0, replay.stderr
+    data = json.loads(replay.stdout)
+    assert data["complete"] and data["stopped_by"] is None and data["verify"]["ok"]
 
 
 def test_ctrl_c_finishes_the_log_with_its_summary(tmp_path):

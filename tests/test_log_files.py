@@ -76,14 +76,17 @@ def _frames(sysid: int, count: int) -> list[bytes]:
     return out
 
 
-def write_simulated_log(path: Path, seed: int = 5, flush_s: float = 0.5) -> MissionLog:
+def write_simulated_log(
+    path: Path, seed: int = 5, flush_s: float = 0.5, log_class: type = MissionLog
+) -> None:
     """A simulated mission of the closed-loop test site, logged as planner run logs it, plus frames."""
     mission = load_mission(SITE)
     engine, fleet, _ = build_trial(mission, seed, 0)
     info = r.RunInfo(seed, tuple(range(1, 17)), "test", str(SITE), "2026-01-01T00:00:00Z")
     frames = {s: iter(_frames(s, 400)) for s in (1, 2)}
     wall = [1.7e9]
-    with MissionLog(path, mission, SITE.read_text(), info, chunk_bytes=4096, flush_s=flush_s) as log:
+    extra = {"chunk_bytes": 4096} if log_class is MissionLog else {}
+    with log_class(path, mission, SITE.read_text(), info, flush_s=flush_s, **extra) as log:
 
         def observe(g):  # type: ignore[no-untyped-def]
             log.generation(g, engine)
@@ -96,7 +99,6 @@ def write_simulated_log(path: Path, seed: int = 5, flush_s: float = 0.5) -> Miss
 
         outcome = run_mission(engine, fleet, mission.stop, observer=observe)
         log.result({"stopped_by": outcome.stop_reason.value, "generations": outcome.generations})
-    return log
 
 
 @pytest.fixture(scope="module")
@@ -336,3 +338,18 @@ def test_ctrl_c_during_a_write_is_raised_after_the_record_is_complete(tmp_path):
         log.event("after")
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
     assert read_log(path).events == ("written whole", "after")
+
+
+def test_the_writer_process_logs_what_the_in_process_writer_logs(simulated, tmp_path):
+    from planner.log.process import LogProcess
+
+    path = tmp_path / "process.mcap"
+    write_simulated_log(path, log_class=LogProcess)
+    by_process, in_process = read_log(path, keep_frames=True), read_log(simulated, keep_frames=True)
+    assert by_process.indexed and not by_process.truncated
+    assert by_process.generations == in_process.generations and by_process.events == in_process.events
+    assert by_process.frames == in_process.frames and by_process.result == in_process.result
+    assert [(c.topic, c.messages) for c in by_process.channels] == [
+        (c.topic, c.messages) for c in in_process.channels
+    ]
+    assert verify(by_process).ok

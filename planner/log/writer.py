@@ -181,34 +181,32 @@ class MissionLog:
             }
             self._json(r.fix_topic(sysid), r.LOCATION_FIX_SCHEMA, fix, log_ns)
 
-    def event(self, text: str) -> None:
+    def event(self, text: str, log_ns: int | None = None) -> None:
         with self._guard():
             if not self.closed:
-                self._json(r.EVENT_TOPIC, r.EVENT_SCHEMA, {"text": text}, time.time_ns())
+                self._json(r.EVENT_TOPIC, r.EVENT_SCHEMA, {"text": text}, log_ns or time.time_ns())
 
     def generation(self, g: Generation, engine: ClassicalCSA) -> None:
         """The planner's record of one generation, and the map as it stands after it."""
+        record = generation_record(g, engine, self.mission).to_json()
+        self.generation_json(record, site_geojson(self.mission, engine), time.time_ns())
+
+    def generation_json(self, record: dict[str, Any], geojson: dict[str, Any], log_ns: int) -> None:
+        """``generation`` with the record and the map already built (how the writer process gets them)."""
         with self._guard():
             if self.closed:
                 return
-            now = time.time_ns()
-            self._json(
-                r.GENERATION_TOPIC,
-                r.GENERATION_SCHEMA,
-                generation_record(g, engine, self.mission).to_json(),
-                now,
-            )
-            self._map(engine, now)
+            self._json(r.GENERATION_TOPIC, r.GENERATION_SCHEMA, record, log_ns)
+            self._json(r.MAP_TOPIC, r.GEOJSON_SCHEMA, {"geojson": json.dumps(geojson)}, log_ns)
 
-    def result(self, data: dict[str, Any]) -> None:
+    def result(self, data: dict[str, Any], log_ns: int | None = None) -> None:
         with self._guard():
             if not self.closed:
-                self._json(r.RESULT_TOPIC, r.RESULT_SCHEMA, data, time.time_ns())
+                self._json(r.RESULT_TOPIC, r.RESULT_SCHEMA, data, log_ns or time.time_ns())
 
     def _map(self, engine: ClassicalCSA | None, log_ns: int) -> None:
-        self._json(
-            r.MAP_TOPIC, r.GEOJSON_SCHEMA, {"geojson": json.dumps(site_geojson(self.mission, engine))}, log_ns
-        )
+        geojson = site_geojson(self.mission, engine)
+        self._json(r.MAP_TOPIC, r.GEOJSON_SCHEMA, {"geojson": json.dumps(geojson)}, log_ns)
 
     # -- the end -------------------------------------------------------------------------------------
 
