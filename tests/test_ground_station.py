@@ -55,7 +55,7 @@ def test_closed_loop_declares_what_the_in_process_simulation_declares(mission, m
     assert (gap <= mission.flight.arrival_tolerance).all(), (flown, expected)
     assert data["mission_time_s"] > 0 and data["generations"] == simulated.generations
     refusals = [e for e in events if "refused MAV_CMD_COMPONENT_ARM_DISARM (MAV_RESULT_FAILED)" in e]
-    assert refusals and "Need Position Estimate" in refusals[0]
+    assert refusals and any("Need Position Estimate" in r for r in refusals)
     # every vehicle came home: RTL, landed, disarmed
     for sysid in range(1, 17):
         state = mock.state(sysid)

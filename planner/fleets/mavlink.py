@@ -100,6 +100,7 @@ class MavlinkFleet:
         self.lost: set[int] = set()
         self.ever_lost: set[int] = set()
         self._rejoined: set[int] = set()
+        self._refusals: dict[int, list[protocol.Message]] = {}
         self._last_gcs_heartbeat = -math.inf
         self._rate_anchor: dict[int, tuple[float, float]] = {}
         self.rate = 1.0
@@ -120,7 +121,13 @@ class MavlinkFleet:
         wall = time.monotonic()
         for sysid, link in self.links.items():
             tracker = self.trackers[sysid]
-            refused = []
+            # A refusal is reported one poll later, with the reason the autopilot sent by then:
+            # ArduPilot's STATUSTEXT may follow its COMMAND_ACK in a later datagram.
+            for msg in self._refusals.pop(sysid, []):
+                self.events(
+                    f"vehicle {sysid}: refused {_enum_name('MAV_CMD', msg.command)} "
+                    f"({_enum_name('MAV_RESULT', msg.result)}): {self._last_text(sysid)}"
+                )
             for msg in link.receive():
                 tracker.handle(msg, wall)
                 if msg.get_srcSystem() != sysid:
@@ -129,12 +136,7 @@ class MavlinkFleet:
                 if kind == "STATUSTEXT":
                     self.events(f"vehicle {sysid}: {tracker.status_texts[-1]}")
                 elif kind == "COMMAND_ACK" and msg.result not in _ACCEPTABLE:
-                    refused.append(msg)
-            for msg in refused:  # after the batch: ArduPilot's reason may follow its ACK
-                self.events(
-                    f"vehicle {sysid}: refused {_enum_name('MAV_CMD', msg.command)} "
-                    f"({_enum_name('MAV_RESULT', msg.result)}): {self._last_text(sysid)}"
-                )
+                    self._refusals.setdefault(sysid, []).append(msg)
             if tracker.time_s is not None:
                 self._update_rate(sysid, wall, tracker.time_s)
         if wall - self._last_gcs_heartbeat >= 1.0:
