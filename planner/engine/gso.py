@@ -55,9 +55,9 @@ def gso_moves(
     the number of draws never depends on the data) for the roulette choice of the neighbour.
     """
     offset = positions[None, :, :] - positions[:, None, :]
-    distance = np.sqrt((offset**2).sum(axis=-1))
+    squared = (offset**2).sum(axis=-1)
     brighter = luciferin[None, :] > luciferin[:, None]
-    neighbours = brighter & (distance < ranges[:, None])
+    neighbours = brighter & (squared < (ranges**2)[:, None])
     counts = neighbours.sum(axis=1)
     weights = np.where(neighbours, luciferin[None, :] - luciferin[:, None], 0.0)
     cumulative = np.cumsum(weights, axis=1)
@@ -66,7 +66,7 @@ def gso_moves(
     chosen = np.argmax(cumulative > (uniforms * total)[:, None], axis=1)
     rows = np.arange(len(positions))
     towards = offset[rows, chosen]
-    length = distance[rows, chosen]
+    length = np.sqrt(squared[rows, chosen])
     safe = moving & (length > 0)
     moves = np.zeros_like(positions)
     moves[safe] = step * towards[safe] / length[safe, None]
