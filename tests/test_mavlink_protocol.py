@@ -100,6 +100,8 @@ def test_commands_carry_arducopters_parameters():
     speed = protocol.change_speed(2, 1.0)
     assert (speed.command, speed.param1, speed.param2) == (mav.MAV_CMD_DO_CHANGE_SPEED, 1, 1.0)
     streams = protocol.request_streams(2)
+    assert {m.get_type() for m in streams} == {"COMMAND_LONG"}
+    assert {m.get_type() for m in protocol.request_streams(2, fallback=True)} >= {"REQUEST_DATA_STREAM"}
     intervals = {m.param1: m.param2 for m in streams if m.get_type() == "COMMAND_LONG"}
     assert intervals[mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT] == pytest.approx(250_000)
     assert mav.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT in intervals

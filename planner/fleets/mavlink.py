@@ -217,6 +217,7 @@ class MavlinkFleet:
         """Wait for every vehicle's heartbeat and first position; ask for the streams we need."""
         deadline = time.monotonic() + self.gs.connect_timeout_s
         requested: dict[int, float] = {}
+        asked: dict[int, int] = {}
         while True:
             self.pump()
             wall = time.monotonic()
@@ -224,7 +225,8 @@ class MavlinkFleet:
                 waiting = t.last_heartbeat_wall is not None and not t.has_position
                 if waiting and wall - requested.get(sysid, -math.inf) > 1.0:
                     requested[sysid] = wall
-                    for msg in protocol.request_streams(sysid):
+                    asked[sysid] = asked.get(sysid, 0) + 1
+                    for msg in protocol.request_streams(sysid, fallback=asked[sysid] > 2):
                         self._send(sysid, msg)
             missing = [s for s, t in self.trackers.items() if not t.has_position]
             if not missing:

@@ -17,10 +17,9 @@ GCS_COMPONENT = mav.MAV_COMP_ID_MISSIONPLANNER
 STREAMS_HZ = {
     mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 4.0,
     mav.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT: 2.0,
-    mav.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
-    mav.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0,
 }
-"""What the planner asks every vehicle to stream (ArduCopter streams nothing until asked)."""
+"""What the planner asks every vehicle to stream (ArduCopter streams nothing until asked): no more,
+since every extra stream costs radio bandwidth and, against a sped-up simulator, CPU."""
 
 
 def heartbeat() -> Message:
@@ -34,21 +33,16 @@ def command(target: int, command_id: int, *params: float, confirmation: int = 0)
     return mav.MAVLink_command_long_message(target, AUTOPILOT_COMPONENT, command_id, confirmation, *p)
 
 
-def request_streams(target: int) -> list[Message]:
-    """REQUEST_DATA_STREAM as MAVProxy sends it, then SET_MESSAGE_INTERVAL per message we need.
+def request_streams(target: int, fallback: bool = False) -> list[Message]:
+    """MAV_CMD_SET_MESSAGE_INTERVAL per message we need (ArduCopter 4.x honours it, with an ACK).
 
-    Both, because autopilots differ in which they honour; ArduCopter honours both.
+    With ``fallback``, also REQUEST_DATA_STREAM as MAVProxy sends it, for autopilots that ignore
+    the interval command; it brings whole stream groups, so it is not the first choice.
     """
-    out = [
-        mav.MAVLink_request_data_stream_message(
-            target, AUTOPILOT_COMPONENT, mav.MAV_DATA_STREAM_POSITION, 4, 1
-        ),
-        mav.MAVLink_request_data_stream_message(
-            target, AUTOPILOT_COMPONENT, mav.MAV_DATA_STREAM_EXTENDED_STATUS, 2, 1
-        ),
-    ]
-    for message_id, hz in STREAMS_HZ.items():
-        out.append(command(target, mav.MAV_CMD_SET_MESSAGE_INTERVAL, message_id, 1e6 / hz))
+    out = [command(target, mav.MAV_CMD_SET_MESSAGE_INTERVAL, m, 1e6 / hz) for m, hz in STREAMS_HZ.items()]
+    if fallback:
+        for stream, hz in ((mav.MAV_DATA_STREAM_POSITION, 4), (mav.MAV_DATA_STREAM_EXTENDED_STATUS, 2)):
+            out.append(mav.MAVLink_request_data_stream_message(target, AUTOPILOT_COMPONENT, stream, hz, 1))
     return out
 
 
