@@ -152,3 +152,16 @@ def test_locates_two_well_separated_sources_on_the_paper_plume():
     assert summary.successes >= 9
     assert summary.per_source_recall[0] >= 0.9 and summary.per_source_recall[1] >= 0.9
     assert summary.mean_false_declarations <= 0.1
+
+
+def test_gso_section_of_a_mission_file_is_validated():
+    import tomllib
+
+    from planner.mission.load import MissionError, parse_mission
+
+    data = tomllib.loads((MISSIONS / "paper-2-sources.toml").read_text())
+    data["algorithm"] |= {"name": "gso", "gso": {"step": 0.5, "initial_range": 8.0, "sensing_range": 8.0}}
+    assert parse_mission(data).algorithm.gso == GSOConfig(step=0.5, initial_range=8.0, sensing_range=8.0)
+    data["algorithm"]["gso"] = {"stepp": 0.5}
+    with pytest.raises(MissionError, match=r"algorithm\.gso\.stepp: unknown key"):
+        parse_mission(data)
