@@ -10,6 +10,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from planner import __version__
+from planner.engine import algorithm_label
 from planner.mission import Mission, MissionError, load_mission
 
 
@@ -161,7 +162,7 @@ def _check(args: argparse.Namespace, mission: Mission) -> int:
     sources = f", {len(sim.sources)} simulated sources" if sim else ""
     print(
         f"{args.mission}: ok: {mission.site.name!r}, {mission.swarm.robots} robots, "
-        f"{mission.algorithm.name} CSA{sources}"
+        f"{algorithm_label(mission.algorithm.name)}{sources}"
     )
     return 0
 
@@ -174,7 +175,7 @@ def _simulate(args: argparse.Namespace, mission: Mission) -> int:
         print(f"{args.mission}: no [simulation] block: nothing to simulate", file=sys.stderr)
         return 2
     mission = with_algorithm(mission, args.algorithm)
-    with progress_bar(args.trials, f"{mission.algorithm.name} CSA", enabled=not args.json) as advance:
+    with progress_bar(args.trials, algorithm_label(mission.algorithm.name), enabled=not args.json) as advance:
         results = run_trials(mission, args.trials, args.seed, args.jobs, args.stop, advance)
     summary = summarise(mission.algorithm.name, results)
     if args.json:
@@ -210,7 +211,7 @@ def _run(args: argparse.Namespace, mission: Mission) -> int:
         )
         return 2
     speedup = args.speedup or (mission.simulation.speedup if mission.simulation else 1.0)
-    view = LiveView(f"{mission.site.name}: {mission.algorithm.name} CSA", mission.swarm.robots)
+    view = LiveView(f"{mission.site.name}: {algorithm_label(mission.algorithm.name)}", mission.swarm.robots)
     engines = []
 
     def observe(g) -> None:  # type: ignore[no-untyped-def]

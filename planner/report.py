@@ -10,6 +10,7 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
+from planner.engine import algorithm_label
 from planner.experiments.montecarlo import Summary
 
 
@@ -31,7 +32,9 @@ def _hours(value: float | None) -> str:
 
 
 def print_summary(mission: str, seed: int, s: Summary) -> None:
-    table = Table(title=f"{mission}: {s.algorithm} CSA, {s.trials} trials, seed {seed}", show_header=False)
+    table = Table(
+        title=f"{mission}: {algorithm_label(s.algorithm)}, {s.trials} trials, seed {seed}", show_header=False
+    )
     table.add_column(style="bold")
     table.add_column()
     low, high = s.success_rate_ci95

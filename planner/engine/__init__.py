@@ -26,6 +26,11 @@ ENGINES: dict[str, type[ClassicalCSA]] = {
 }
 
 
+def algorithm_label(name: str) -> str:
+    """How people call it: "improved CSA", "classical CSA", "GSO"."""
+    return "GSO" if name == "gso" else f"{name} CSA"
+
+
 def make_engine(
     config: SearchConfig,
     area: Rect,
@@ -58,6 +63,7 @@ __all__ = [
     "SearchConfig",
     "Targets",
     "Territory",
+    "algorithm_label",
     "engine_from_dict",
     "make_engine",
 ]
