@@ -90,6 +90,16 @@ class ClassicalCSA:
         Robots lost since the ask may be missing. A reading that is not finite is not a
         sample: the position is taken, the nest is left alone, and it is counted as rejected.
         """
+        idx, pos, values = self._record(robot_ids, positions, readings)
+        self._update_nests(idx, pos, values)
+        self.generation += 1
+        self._version += 1
+        self._after_tell()
+
+    def _record(
+        self, robot_ids: Sequence[int], positions: ArrayLike, readings: ArrayLike
+    ) -> tuple[NDArray[np.intp], FloatArray, FloatArray]:
+        """Check a tell against the last ask; keep the valid positions and readings."""
         if self._asked is None:
             raise RuntimeError("tell() without a preceding ask()")
         pos = np.asarray(positions, dtype=float).reshape(-1, 2)
@@ -110,15 +120,15 @@ class ClassicalCSA:
         self.readings[idx] = values
         self.samples += len(idx)
         self._asked = None
+        return idx, pos, values
+
+    def _update_nests(self, idx: NDArray[np.intp], pos: FloatArray, values: FloatArray) -> None:
         # P_a: each told robot's nest is abandoned with this chance and rebuilt where it is;
         # otherwise the nest keeps the better of the old egg and the new one.
         discovered = self.rng.random(len(idx)) < self.config.discovery_rate
         replace = discovered | (values > self.nest_fitness[idx]) | (self.generation < 0)
         self.nest_positions[idx[replace]] = pos[replace]
         self.nest_fitness[idx[replace]] = values[replace]
-        self.generation += 1
-        self._version += 1
-        self._after_tell()
 
     def drop(self, robot_ids: Sequence[int]) -> None:
         """Take robots out of the search (lost, low battery); their nests stay as knowledge."""

@@ -19,11 +19,10 @@ positions, not a memory: a cluster that leaves a source takes its declaration wi
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
 from planner.engine.cuckoo import ClassicalCSA
 from planner.engine.geometry import FloatArray
@@ -90,34 +89,12 @@ class GlowwormSwarm(ClassicalCSA):
 
     # -- the ask/tell interface ---------------------------------------------------------------
 
-    def tell(self, robot_ids: Sequence[int], positions: ArrayLike, readings: ArrayLike) -> None:
-        """Take the positions and readings, then the luciferin update (no P_a: GSO has no nests)."""
-        if self._asked is None:
-            raise RuntimeError("tell() without a preceding ask()")
-        pos = np.asarray(positions, dtype=float).reshape(-1, 2)
-        values = np.asarray(readings, dtype=float).reshape(-1)
-        if len(robot_ids) != len(pos) or len(pos) != len(values):
-            raise ValueError("robot_ids, positions and readings must have the same length")
-        if tuple(robot_ids) == self._asked:
-            idx = self._asked_index
-        else:
-            unknown = set(robot_ids) - set(self._asked)
-            if unknown:
-                raise ValueError(f"robots {sorted(unknown)} were not asked to fly")
-            idx = np.array([self._index[int(r)] for r in robot_ids], dtype=np.intp)
-        valid = np.isfinite(values) & np.isfinite(pos).all(axis=1)
-        self.rejected_readings += int((~valid).sum())
-        idx, pos, values = idx[valid], pos[valid], values[valid]
-        self.positions[idx] = pos
-        self.readings[idx] = values
+    def _update_nests(self, idx: NDArray[np.intp], pos: FloatArray, values: FloatArray) -> None:
+        """No P_a (GSO has no nests): the "nest" is where the glowworm is; then the luciferin update."""
         self.nest_positions[idx] = pos
         self.nest_fitness[idx] = values
-        self.samples += len(idx)
-        self._asked = None
         g = self.config.gso
         self.luciferin[idx] = luciferin_update(self.luciferin[idx], values, g.rho, g.gamma)
-        self.generation += 1
-        self._version += 1
 
     def _eligible_nests(self) -> NDArray[np.bool_]:
         return np.isfinite(self.nest_fitness) & self.active
