@@ -88,7 +88,19 @@ def test_vehicles_killed_mid_mission_are_reported_lost_and_the_rest_finish(missi
 def test_planner_run_with_embedded_mock_vehicles_writes_its_result(tmp_path):
     out = tmp_path / "result.json"
     run = subprocess.run(
-        [sys.executable, "-m", "planner.cli", "run", str(SITE), "--seed", "3", "--result", str(out)],
+        [
+            sys.executable,
+            "-m",
+            "planner.cli",
+            "run",
+            str(SITE),
+            "--seed",
+            "3",
+            "--result",
+            str(out),
+            "--log",
+            str(tmp_path / "run.mcap"),
+        ],
         capture_output=True,
         text=True,
         timeout=240,
@@ -137,7 +149,17 @@ def test_ctrl_c_stops_the_search_and_brings_the_vehicles_home(tmp_path):
 
     out = tmp_path / "result.json"
     child = subprocess.Popen(
-        [sys.executable, "-m", "planner.cli", "run", str(SITE), "--result", str(out)],
+        [
+            sys.executable,
+            "-m",
+            "planner.cli",
+            "run",
+            str(SITE),
+            "--result",
+            str(out),
+            "--log",
+            str(tmp_path / "run.mcap"),
+        ],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
