@@ -10,6 +10,21 @@ from planner.engine.geometry import FloatArray
 
 
 @dataclass(frozen=True)
+class PathSamples:
+    """Gas readings taken on the way to the targets (and on station), one row per reading.
+
+    Optional extra information for engines that use it; the nest readings stay in the report.
+    """
+
+    robot_ids: tuple[int, ...]
+    """Which robot took each reading."""
+    positions: FloatArray
+    """(M, 2) where each reading was taken, as the vehicle reported it."""
+    readings: FloatArray
+    """(M,) what was read there."""
+
+
+@dataclass(frozen=True)
 class FlightReport:
     """What came back from one generation's flights, for the robots still flying.
 
@@ -25,6 +40,8 @@ class FlightReport:
     elapsed_s: float
     rejoined: tuple[int, ...] = ()
     """Robots lost earlier that can fly again from the next generation on."""
+    path: PathSamples | None = None
+    """Readings along the flight paths, when the fleet records them."""
 
 
 class Fleet(Protocol):

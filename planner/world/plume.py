@@ -173,6 +173,10 @@ class Plume:
             )
         return values.reshape(pts.shape[:-1])
 
+    def concentration(self, points: ArrayLike, t: float = 0.0) -> FloatArray:
+        """The :class:`~planner.world.field.GasField` interface: a steady field ignores ``t``."""
+        return self(points)
+
     def peak(self) -> float:
         """The capped maximum of the field (at a source), for saturation and plots."""
         return float(self(self.sources_xy).max()) if self.sources else 0.0
