@@ -8,10 +8,14 @@ import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from planner import __version__
 from planner.engine import algorithm_label
 from planner.mission import Mission, MissionError, load_mission
+
+if TYPE_CHECKING:
+    from planner.mavlink.signing import SigningKey
 
 
 class _Parser(argparse.ArgumentParser):
@@ -157,12 +161,28 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _signing_key(args: argparse.Namespace, mission: Mission) -> tuple[bool, SigningKey | None]:
+    """The mission's MAVLink signing key, or (False, None) after printing why it cannot be read."""
+    from planner.mavlink.signing import SigningKeyError, read_key  # pymavlink: only when needed
+
+    gs = mission.ground_station
+    try:
+        return True, read_key(gs.signing_key_file, gs.signing_key_env)
+    except SigningKeyError as exc:
+        print(f"planner {args.command}: error: {args.mission}: ground_station: {exc}", file=sys.stderr)
+        return False, None
+
+
 def _check(args: argparse.Namespace, mission: Mission) -> int:
+    ok, key = _signing_key(args, mission)
+    if not ok:
+        return 2
     sim = mission.simulation
     sources = f", {len(sim.sources)} simulated sources" if sim else ""
+    signed = f", MAVLink 2 signing ({key})" if key is not None else ""
     print(
         f"{args.mission}: ok: {mission.site.name!r}, {mission.swarm.robots} robots, "
-        f"{algorithm_label(mission.algorithm.name)}{sources}"
+        f"{algorithm_label(mission.algorithm.name)}{sources}{signed}"
     )
     return 0
 
@@ -210,6 +230,9 @@ def _run(args: argparse.Namespace, mission: Mission) -> int:
             file=sys.stderr,
         )
         return 2
+    ok, key = _signing_key(args, mission)
+    if not ok:
+        return 2
     speedup = args.speedup or (mission.simulation.speedup if mission.simulation else 1.0)
     view = LiveView(f"{mission.site.name}: {algorithm_label(mission.algorithm.name)}", mission.swarm.robots)
     engines = []
@@ -225,7 +248,7 @@ def _run(args: argparse.Namespace, mission: Mission) -> int:
         with view:
             if mission.vehicles is None:
                 view.event(f"starting {mission.swarm.robots} mock vehicles at speed-up {speedup:g}")
-                vehicles = mock_vehicles(args.mission, mission, args.seed, speedup)
+                vehicles = mock_vehicles(args.mission, mission, args.seed, speedup, signing_key=key)
             else:
                 vehicles = nullcontext(list(mission.vehicle_links))
             log_path = args.log or _default_log_path(mission)
@@ -240,7 +263,16 @@ def _run(args: argparse.Namespace, mission: Mission) -> int:
                 mission_text = Path(args.mission).read_text(encoding="utf-8")
                 with LogProcess(log_path, mission, mission_text, info) as log:
                     view.event(f"flight log: {log_path}")
-                    result = fly(mission, links, args.seed, view.event, observe, engines.append, log=log)
+                    result = fly(
+                        mission,
+                        links,
+                        args.seed,
+                        view.event,
+                        observe,
+                        engines.append,
+                        log=log,
+                        signing_key=key,
+                    )
     except LogError as exc:
         print(f"planner run: error: {exc}", file=sys.stderr)
         return 2

@@ -7,6 +7,7 @@ mission's ``[simulation]`` block (the embedded default), so the command works on
 from __future__ import annotations
 
 import json
+import os
 import queue
 import re
 import subprocess
@@ -25,6 +26,7 @@ from planner.engine import ClassicalCSA, make_engine
 from planner.experiments.montecarlo import requirement_for, trial_streams
 from planner.fleets.mavlink import FleetError, MavlinkFleet
 from planner.loop import Generation, MissionOutcome, run_mission
+from planner.mavlink.signing import SigningKey
 from planner.mission.geo import to_geodetic
 from planner.mission.schema import Mission, VehicleLink
 from planner.world.plume import Plume
@@ -81,11 +83,19 @@ class FieldResult:
 
 
 _LOCAL_PORT = re.compile(r"^vehicle (\d+): .*\(local [\d.]+:(\d+)\)")
+MOCK_KEY_ENV = "SITL_MOCK_SIGNING_KEY"
+"""How the mock vehicles get the mission's signing key: in their environment, never on a command line
+(which any user of the machine can read in the process list)."""
 
 
 @contextmanager
 def mock_vehicles(
-    mission_path: str, mission: Mission, seed: int, speedup: float, timeout: float = 30.0
+    mission_path: str,
+    mission: Mission,
+    seed: int,
+    speedup: float,
+    timeout: float = 30.0,
+    signing_key: SigningKey | None = None,
 ) -> Iterator[list[VehicleLink]]:
     """sitl_mock vehicles in a child process, each listening on a port it chooses and prints.
 
@@ -109,6 +119,10 @@ def mock_vehicles(
         "--gas-name",
         mission.flight.gas_message,
     ]
+    env = None
+    if signing_key is not None:
+        args += ["--signing-key-env", MOCK_KEY_ENV]
+        env = {**os.environ, MOCK_KEY_ENV: signing_key.secret.hex()}
     # stderr goes to a file, not a pipe: a chatty child can never block on it
     with tempfile.TemporaryFile(mode="w+") as errors:
         # its own session: a Ctrl-C at the terminal must not kill the vehicles the planner brings home
@@ -119,6 +133,7 @@ def mock_vehicles(
             stderr=errors,
             text=True,
             start_new_session=True,
+            env=env,
         )
         try:
             yield _read_ports(child, errors, mission.swarm.robots, timeout)
@@ -172,6 +187,7 @@ def fly(
     observer: Callable[[Generation], None] | None = None,
     engine_hook: Callable[[ClassicalCSA], None] | None = None,
     log: MissionLog | LogProcess | None = None,
+    signing_key: SigningKey | None = None,
 ) -> FieldResult:
     """Connect, prepare, search with the mission loop, and bring everything home, whatever happens.
 
@@ -186,8 +202,16 @@ def fly(
     if log is not None:
         events, observer = _logged(log, engine, events, observer)
     fleet = MavlinkFleet(
-        links, mission.site.origin, mission.flight, mission.ground_station, mission.swarm.speed, events
+        links,
+        mission.site.origin,
+        mission.flight,
+        mission.ground_station,
+        mission.swarm.speed,
+        events,
+        signing_key,
     )
+    if signing_key is not None:
+        events(f"MAVLink 2 signing on every link ({signing_key})")
     if log is not None:
         for sysid, link in fleet.links.items():
             link.sysid, link.tap = sysid, log.tap
@@ -205,6 +229,9 @@ def fly(
         events(f"error: {exc}")
     finally:
         fleet.close()
+    for sysid, link in fleet.links.items():
+        if link.rejected:
+            events(f"vehicle {sysid}: {link.rejected} incoming frames refused by signing")
     result = FieldResult(outcome, engine, fleet, stopped_by)
     if log is not None:
         log.result(result.to_dict(mission))

@@ -9,7 +9,8 @@ import threading
 import time
 from typing import NoReturn
 
-from planner.mission import MissionError, load_mission
+from planner.mavlink.signing import SigningKey, read_key
+from planner.mission import Mission, MissionError, load_mission
 from sitl_mock.autopilot import AutopilotConfig
 from sitl_mock.dynamics import CopterConfig
 from sitl_mock.endpoint import Faults
@@ -60,13 +61,31 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--delay", type=float, default=0.0, help="extra latency each way, simulated s (fault)")
     p.add_argument("--duplicate", type=float, default=0.0, help="fraction of outgoing messages sent twice")
     p.add_argument("--duration", type=float, default=None, help="stop after this many wall seconds")
+    p.add_argument(
+        "--signing-key-file",
+        help="MAVLink 2 signing: accept only frames signed with this key (a file of 64 hex characters)",
+    )
+    p.add_argument(
+        "--signing-key-env",
+        help="MAVLink 2 signing: the key from this environment variable (64 hex characters; wins when set). "
+        "Without either flag, the mission's [ground_station] key, if it names one",
+    )
     return p
+
+
+def _signing_key(args: argparse.Namespace, mission: Mission) -> SigningKey | None:
+    """The flags' key, else the mission's: the vehicles then act as ArduPilot set up with that key."""
+    if args.signing_key_file is not None or args.signing_key_env is not None:
+        return read_key(args.signing_key_file, args.signing_key_env)
+    gs = mission.ground_station
+    return read_key(gs.signing_key_file, gs.signing_key_env)
 
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
         mission = load_mission(args.mission)
+        key = _signing_key(args, mission)
         speedup = args.speedup
         if speedup is None:
             speedup = float(getattr(mission.simulation, "speedup", 1.0) or 1.0)
@@ -99,8 +118,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"sitl-mock: error: cannot open a vehicle link: {exc}", file=sys.stderr)
         return 2
 
-    for sysid in fleet.vehicles:
+    for sysid, vehicle in fleet.vehicles.items():
         fleet.set_faults(sysid, faults)
+        if key is not None:
+            vehicle.link.enable_signing(key)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
@@ -113,6 +134,8 @@ def main(argv: list[str] | None = None) -> int:
             f"home {h.latitude:.7f},{h.longitude:.7f} ({east:.1f} E, {north:.1f} N)",
             flush=True,
         )
+    if key is not None:
+        print(f"sitl-mock: MAVLink 2 signing on ({key})", flush=True)
     print(f"sitl-mock: {len(fleet.vehicles)} vehicle(s) at speed-up {speedup:g}; Ctrl-C stops", flush=True)
     deadline = None if args.duration is None else time.monotonic() + args.duration
     while not stop.is_set() and fleet.running:

@@ -17,6 +17,9 @@ from typing import Literal
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from planner.mavlink import signing
+from planner.mavlink.signing import SigningKey
+
 LinkKind = Literal["udpout", "udpin", "tcpin"]
 
 
@@ -110,6 +113,9 @@ class LinkStats:
     dropped_in: int = 0
     duplicated: int = 0
     bad: int = 0
+    """Frames that did not parse, including those refused by signing (also in ``rejected``)."""
+    rejected: int = 0
+    """Frames refused by signing: unsigned, wrongly signed, or replayed (stale timestamp)."""
 
 
 class Link:
@@ -131,8 +137,7 @@ class Link:
         self.cut_until = -1.0
         self.stats = LinkStats()
         self._encoder = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=compid)
-        self._parser = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=compid)
-        self._parser.robust_parsing = True
+        self._parser = self._new_parser()
         self._delayed: list[tuple[float, int, str, object]] = []
         self._seq = 0
         self._peer: tuple[str, int] | None = None
@@ -160,6 +165,24 @@ class Link:
         if selector is not None:
             selector.register(self.sock, selectors.EVENT_READ, self)
 
+    def _new_parser(self) -> mavlink2.MAVLink:
+        parser = mavlink2.MAVLink(None)
+        parser.robust_parsing = True
+        signing.share(parser, self._encoder)  # a new TCP client meets the same key and replay table
+        return parser
+
+    def enable_signing(self, key: SigningKey, link_id: int = 1) -> None:
+        """ArduPilot with a signing key: sign every frame sent; accept only correctly signed frames
+        newer than the last seen from their (link id, system, component) stream, a new stream at most
+        a minute older than our own signing clock, and unsigned only RADIO_STATUS and RADIO.
+
+        One signing state for both directions (a frame accepted moves our clock up, as in ArduPilot).
+        The clock is the wall clock, not the sped-up simulated one: it stands for GPS time on a real
+        vehicle, and a ground station signs with the wall clock.
+        """
+        signing.enable(self._encoder, key, link_id)
+        signing.share(self._parser, self._encoder)
+
     @property
     def local_address(self) -> tuple[str, int]:
         return self.sock.getsockname()[:2]
@@ -177,6 +200,8 @@ class Link:
     def send(self, msgs: list[mavlink2.MAVLink_message], now_s: float) -> None:
         f = self.faults
         enc = self._encoder
+        if msgs:
+            signing.advance(enc)
         for msg in msgs:
             data = msg.pack(enc)
             enc.seq = (enc.seq + 1) % 256  # pack() alone never advances it; MAVLink.send() would
@@ -254,6 +279,7 @@ class Link:
                     self._queue(now_s + f.delay_s, "in", msg)
                 else:
                     out.append(msg)
+        self.stats.rejected = signing.rejected(self._parser)
         return out
 
     def _read(self, ready: socket.socket) -> list[bytes]:
@@ -269,8 +295,7 @@ class Link:
             self._client = client
             if self.selector is not None:
                 self.selector.register(client, selectors.EVENT_READ, self)
-            self._parser = mavlink2.MAVLink(None)
-            self._parser.robust_parsing = True
+            self._parser = self._new_parser()
             return chunks
         while True:
             try:

@@ -22,6 +22,7 @@ from planner.engine.cuckoo import Targets
 from planner.fleets.base import FlightReport
 from planner.mavlink import protocol
 from planner.mavlink.link import Link, wait_readable
+from planner.mavlink.signing import SigningKey
 from planner.mavlink.vehicle import VehicleTracker
 from planner.mission.geo import GeoPoint, to_geodetic, to_local
 from planner.mission.schema import Flight, GroundStation, VehicleLink
@@ -82,6 +83,7 @@ class MavlinkFleet:
         ground_station: GroundStation,
         speed_m_s: float,
         events: Callable[[str], None] | None = None,
+        signing_key: SigningKey | None = None,
     ) -> None:
         self.origin = origin
         self.flight = flight
@@ -90,8 +92,8 @@ class MavlinkFleet:
         self.events = FleetEvents(sink=events)
         self.links: dict[int, Link] = {}
         try:
-            for spec in links:
-                self.links[spec.sysid] = Link(spec.connection, ground_station.sysid)
+            for k, spec in enumerate(links):  # a signing link id of its own per vehicle link, 1..255
+                self.links[spec.sysid] = Link(spec.connection, ground_station.sysid, signing_key, k % 255 + 1)
         except Exception:
             self._close_links()
             raise
@@ -236,7 +238,9 @@ class MavlinkFleet:
                 which = silent or missing
                 what = "sent no heartbeat" if silent else "sent no position"
                 links = ", ".join(f"{s} ({self.links[s].connection})" for s in which[:5])
-                raise FleetError(f"vehicle(s) {links} {what} within {self.gs.connect_timeout_s:g} s")
+                refused = sum(self.links[s].rejected for s in which)
+                hint = f"; {refused} of their frames refused by signing: the same key?" if refused else ""
+                raise FleetError(f"vehicle(s) {links} {what} within {self.gs.connect_timeout_s:g} s{hint}")
 
     def prepare(self) -> None:
         """Speed, GUIDED, arm (retrying while refused), take off at once, climb to each layer.

@@ -9,7 +9,9 @@ from collections.abc import Callable, Iterable
 
 from pymavlink import mavutil
 
+from planner.mavlink import signing
 from planner.mavlink.protocol import GCS_COMPONENT, Message
+from planner.mavlink.signing import SigningKey
 
 MAX_MESSAGES_PER_POLL = 500
 """Bound on what one poll reads from one link, so one flooded link cannot starve the others."""
@@ -25,9 +27,16 @@ class LinkError(RuntimeError):
 
 
 class Link:
-    """A vehicle's link: send messages, drain what has arrived. Counts what crossed it."""
+    """A vehicle's link: send messages, drain what has arrived. Counts what crossed it.
 
-    def __init__(self, connection: str, gcs_sysid: int) -> None:
+    With a signing key every frame sent is signed (MAVLink 2 signing, ``link_id`` distinct per
+    vehicle link, timestamps rising with the wall clock) and every frame received must be
+    correctly signed and newer than the last from its stream; the rest are dropped and counted.
+    """
+
+    def __init__(
+        self, connection: str, gcs_sysid: int, signing_key: SigningKey | None = None, link_id: int = 1
+    ) -> None:
         self.connection = connection
         self.tap: Tap | None = None
         self.sysid = 0
@@ -40,9 +49,19 @@ class Link:
             raise LinkError(f"cannot open {connection!r}: {exc}") from None
         self.sent = 0
         self.bad = 0
+        self.signed = signing_key is not None
+        if signing_key is not None:
+            signing.enable(self.conn.mav, signing_key, link_id)
+
+    @property
+    def rejected(self) -> int:
+        """Incoming frames refused by signing: unsigned, wrongly signed or replayed (also in ``bad``)."""
+        return signing.rejected(self.conn.mav)
 
     def send(self, msg: Message) -> None:
         try:
+            if self.signed:
+                signing.advance(self.conn.mav)
             self.conn.mav.send(msg)  # packs with the next sequence number, writes, advances it
             self.sent += 1
         except OSError:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import tomllib
 from pathlib import Path
@@ -62,4 +63,13 @@ def load_mission(path: str | Path) -> Mission:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise MissionError(f"{path}: not valid TOML ({exc})") from None
-    return parse_mission(data, str(path))
+    return _relative_to(parse_mission(data, str(path)), path.parent)
+
+
+def _relative_to(mission: Mission, folder: Path) -> Mission:
+    """Paths in the mission (the signing key file) taken relative to the mission file's folder."""
+    gs = mission.ground_station
+    if gs.signing_key_file is None:
+        return mission
+    key_file = str(folder / Path(gs.signing_key_file).expanduser())
+    return dataclasses.replace(mission, ground_station=dataclasses.replace(gs, signing_key_file=key_file))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass, field
 from typing import Annotated, ClassVar
 
@@ -130,6 +131,18 @@ class GroundStation:
     """How long arming is retried while the autopilot refuses (simulated seconds)."""
     connect_timeout_s: Annotated[float, Gt(0)] = 60.0
     """How long to wait for every vehicle's first heartbeat, wall-clock seconds."""
+    signing_key_file: Annotated[str, Len(1, 4096)] | None = None
+    """MAVLink 2 signing key: a file of 64 hex characters, relative to the mission file's folder."""
+    signing_key_env: Annotated[str, Len(1, 200)] | None = None
+    """MAVLink 2 signing key: an environment variable holding 64 hex characters (wins when set)."""
+
+    def __post_init__(self) -> None:
+        env = self.signing_key_env
+        if env is not None and not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", env):
+            raise ValueError(
+                f"ground_station.signing_key_env {env!r} is not an environment variable name "
+                "(letters, digits and _, not starting with a digit)"
+            )
 
 
 @dataclass(frozen=True)
