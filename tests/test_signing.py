@@ -26,8 +26,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from planner.cli import main as planner_main
 from planner.field import fly
-from planner.log import records as r
-from planner.log.reader import read_log
+from planner.log.reader import iter_frames, read_log
 from planner.mavlink import signing
 from planner.mavlink.signing import SigningKey, SigningKeyError, read_key
 from planner.mission import load_mission
@@ -300,7 +299,6 @@ def test_planner_run_flies_a_signed_mission_and_keeps_the_key_out_of_log_and_out
     (tmp_path / "keys").mkdir()
     (tmp_path / "keys" / "gcs.key").write_text(KEY.secret.hex() + "\n")
     log, out = tmp_path / "run.mcap", tmp_path / "result.json"
-    started = time.time()
     run = subprocess.run(
         [
             sys.executable,
@@ -325,20 +323,24 @@ def test_planner_run_flies_a_signed_mission_and_keeps_the_key_out_of_log_and_out
     for form in key_forms(KEY):
         assert form not in raw
         assert form not in run.stdout + run.stderr
-    contents = read_log(log, keep_frames=True)
+    contents = read_log(log)
     assert any("MAVLink 2 signing on every link" in e for e in contents.events)
     assert not any("refused by signing" in e for e in contents.events)
 
-    now = signing.signing_time(time.time())
+    # every frame signed, both ways; one link id per vehicle link; timestamps rising on each link and
+    # following the wall clock (within half a second of when the log saw the frame)
+    stamps: dict[tuple[int, str], list[tuple[int, int, int]]] = {}
+    for frame in iter_frames(log):
+        link_id, stamp = _signature(frame.data)
+        stamps.setdefault((frame.sysid, frame.direction), []).append((link_id, stamp, frame.log_ns))
+    assert sorted(stamps) == [(s, d) for s in range(1, 7) for d in ("in", "out")]
+    half_s = signing.TICKS_PER_S // 2
     link_ids = {}
-    for sysid in range(1, 7):
-        sent = [data for _, data in contents.frames[r.frame_topic(sysid, "out")]]
-        stamps = [_signature(f) for f in sent]
-        assert len({lid for lid, _ in stamps}) == 1
-        link_ids[sysid] = stamps[0][0]
-        times = [t for _, t in stamps]
-        assert all(b > a for a, b in itertools.pairwise(times)), f"vehicle {sysid}: timestamps not rising"
-        assert signing.signing_time(started) - 6_000_000 <= times[0] and times[-1] <= now + 6_000_000
-        heard = [data for _, data in contents.frames[r.frame_topic(sysid, "in")]]
-        assert heard and all(_signature(f) for f in heard)  # the vehicles sign too
+    for (sysid, direction), seen in stamps.items():
+        assert all(abs(t - signing.signing_time(ns / 1e9)) < half_s for _, t, ns in seen), (sysid, direction)
+        if direction == "out":
+            assert len({lid for lid, _, _ in seen}) == 1
+            link_ids[sysid] = seen[0][0]
+            times = [t for _, t, _ in seen]
+            assert all(b > a for a, b in itertools.pairwise(times)), f"vehicle {sysid}: timestamps not rising"
     assert len(set(link_ids.values())) == 6, link_ids
