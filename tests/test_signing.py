@@ -13,6 +13,7 @@ import itertools
 import json
 import os
 import select
+import signal
 import socket
 import subprocess
 import sys
@@ -344,3 +345,35 @@ def test_planner_run_flies_a_signed_mission_and_keeps_the_key_out_of_log_and_out
             times = [t for _, t, _ in seen]
             assert all(b > a for a, b in itertools.pairwise(times)), f"vehicle {sysid}: timestamps not rising"
     assert len(set(link_ids.values())) == 6, link_ids
+
+
+@pytest.fixture
+def keep_signal_handlers():
+    """sitl-mock's main installs SIGINT/SIGTERM handlers; give pytest its own back afterwards."""
+    saved = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    yield
+    for sig, handler in saved.items():
+        signal.signal(sig, handler)
+
+
+def test_sitl_mock_takes_its_key_from_the_flags_or_else_the_mission(
+    tmp_path, capsys, monkeypatch, keep_signal_handlers
+):
+    from sitl_mock.__main__ import main as mock_main
+
+    base = ["--count", "1", "--connect", "udpin:127.0.0.1:0", "--duration", "0.2"]
+    unsigned = ["--mission", str(MOCK_SITE), *base]
+    assert mock_main([*unsigned, "--signing-key-file", str(tmp_path / "none.key")]) == 2
+    assert "signing key file" in capsys.readouterr().err
+    monkeypatch.setenv("PLANNER_TEST_MOCK_KEY", KEY.secret.hex())
+    assert mock_main([*unsigned, "--signing-key-env", "PLANNER_TEST_MOCK_KEY"]) == 0
+    out = capsys.readouterr().out
+    assert "signing on (signing key from environment variable PLANNER_TEST_MOCK_KEY)" in out
+    assert KEY.secret.hex() not in out
+
+    signed = _mission_with(tmp_path, 'signing_key_file = "gcs.key"')
+    assert mock_main(["--mission", str(signed), *base]) == 2  # the mission's key file is missing
+    assert f"signing key file {tmp_path / 'gcs.key'}: no such file" in capsys.readouterr().err
+    (tmp_path / "gcs.key").write_text(KEY.secret.hex())
+    assert mock_main(["--mission", str(signed), *base]) == 0
+    assert "signing on (signing key from file" in capsys.readouterr().out
