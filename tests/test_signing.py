@@ -29,6 +29,7 @@ from planner.cli import main as planner_main
 from planner.field import fly
 from planner.log.reader import iter_frames, read_log
 from planner.mavlink import signing
+from planner.mavlink.link import Link, wait_readable
 from planner.mavlink.signing import SigningKey, SigningKeyError, read_key
 from planner.mission import load_mission
 from planner.mission.schema import GroundStation, VehicleLink
@@ -282,6 +283,36 @@ def test_a_ground_station_with_another_key_is_told_why_nothing_answers():
     assert "sent no heartbeat" in result.stopped_by and "refused by signing" in result.stopped_by
     assert all(v.link.stats.rejected > 0 for v in mock.vehicles.values())  # and the vehicles refused ours
     assert any("incoming frames refused by signing" in e for e in events)
+
+
+def test_the_ground_station_link_refuses_unsigned_forged_and_replayed_telemetry():
+    link = Link("udpin:127.0.0.1:0", 255, KEY, link_id=3)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        addr = ("127.0.0.1", link.conn.port.getsockname()[1])
+        vehicle = RawStation.codec(KEY)
+        spoof = mavlink2.MAVLink_named_value_float_message(1000, b"GAS", 1e6)
+        frames = [
+            spoof.pack(RawStation.codec(None)),  # unsigned
+            spoof.pack(RawStation.codec(WRONG)),  # wrong key
+            heartbeat().pack(vehicle),  # the vehicle, correctly signed
+        ]
+        frames.append(frames[-1])  # ... and that frame replayed
+        frames.append(
+            mavlink2.MAVLink_radio_status_message(200, 190, 40, 30, 20, 0, 0).pack(RawStation.codec(None))
+        )
+        for data in frames:
+            sock.sendto(data, addr)
+        got: list[str] = []
+        deadline = time.monotonic() + WAIT_S
+        while link.bad + len(got) < len(frames) and time.monotonic() < deadline:
+            wait_readable([link], 0.1)
+            got += [m.get_type() for m in link.receive()]
+    finally:
+        sock.close()
+        link.close()
+    assert got == ["HEARTBEAT", "RADIO_STATUS"]  # the radio's own status is let in unsigned
+    assert link.rejected == 3 and link.bad == 3
 
 
 def _signature(frame: bytes) -> tuple[int, int]:
