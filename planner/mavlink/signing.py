@@ -5,8 +5,8 @@ The framing and the SHA-256 signature are pymavlink's (``MAVLinkSigning``, ``sig
 a mavutil connection's ``mav`` and for a bare ``MAVLink`` codec (sitl_mock) alike, and corrects one
 ordering detail of pymavlink's check (see ``_check_signature_first``).
 
-The key is 32 bytes. MAVProxy's ``signing setup PASSPHRASE`` and Mission Planner derive it as
-SHA-256 of the passphrase; here it is given as 64 hexadecimal characters, in a file or in an
+The key is 32 bytes. MAVProxy's ``signing setup PASSPHRASE`` derives it as SHA-256 of the
+passphrase; here it is given as 64 hexadecimal characters, in a file or in an
 environment variable, so no passphrase is needed on the command line. The key value is never
 put in a message, a repr or a log: ``SigningKey`` says only where it came from.
 """
@@ -33,7 +33,6 @@ only the telemetry radio's own status, which the radio cannot sign. Nothing else
 
 KEY_HEX_CHARS = 64
 _HEX = re.compile(r"[0-9a-fA-F]*")
-ENV_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 
 
 class SigningKeyError(ValueError):
@@ -57,7 +56,7 @@ class SigningKey:
 
     @classmethod
     def from_passphrase(cls, passphrase: str, source: str = "a passphrase") -> SigningKey:
-        """The key MAVProxy's ``signing setup PASSPHRASE`` and Mission Planner derive: SHA-256 of it."""
+        """The key MAVProxy's ``signing setup PASSPHRASE`` derives: SHA-256 of the passphrase."""
         return cls(hashlib.sha256(passphrase.encode("utf-8")).digest(), source)
 
     @classmethod
@@ -76,7 +75,7 @@ class SigningKey:
 def read_key(
     key_file: str | Path | None, key_env: str | None, environ: Mapping[str, str] | None = None
 ) -> SigningKey | None:
-    """The key named by a variable (when it is set) or else a file; None when neither is named.
+    """The key named by a variable (when it is set and not empty) or else a file; None when neither is named.
 
     The variable wins so that a deployment can override a key file kept beside the mission.
     """
