@@ -100,7 +100,9 @@ def _mission_with(tmp_path: Path, ground_station: str) -> Path:
             None,
             "PLANNER_TEST_KEY_UNSET (the signing key) is not set",
         ),
-        ('signing_key_env = "1BAD NAME"', None, "is not an environment variable name"),
+        ('signing_key_env = "1BAD NAME"', None, "ground_station: signing_key_env '1BAD NAME' is not an"),
+        ('signing_key_file = "a\\u0000b"', None, "not a usable path"),
+        ('signing_key_file = "."', None, "cannot read it"),
     ],
 )
 def test_planner_check_and_run_refuse_an_unreadable_key_in_one_line(

@@ -100,6 +100,8 @@ def read_key(
         ) from None
     except OSError as exc:
         raise SigningKeyError(f"signing key file {path}: cannot read it ({exc.strerror})") from None
+    except ValueError as exc:  # a NUL byte in the path
+        raise SigningKeyError(f"signing key file {str(path)!r}: not a usable path ({exc})") from None
     return SigningKey.from_hex(text, f"file {path}")
 
 

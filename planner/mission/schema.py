@@ -140,7 +140,7 @@ class GroundStation:
         env = self.signing_key_env
         if env is not None and not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", env):
             raise ValueError(
-                f"ground_station.signing_key_env {env!r} is not an environment variable name "
+                f"signing_key_env {env!r} is not an environment variable name "
                 "(letters, digits and _, not starting with a digit)"
             )
 
