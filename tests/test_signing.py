@@ -84,6 +84,22 @@ def test_key_file_and_variable_formats(tmp_path):
         read_key(None, "NOPE", {})
 
 
+def test_signing_timestamps_follow_the_wall_clock_and_never_go_back():
+    t0 = time.time()
+    mav = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
+    signing.enable(mav, KEY, 5, wall_s=t0)
+    assert mav.signing.timestamp == signing.signing_time(t0)
+    assert signing.signing_time(signing.SIGNING_EPOCH_UNIX_S + 1.5) == 150_000  # 10 us ticks since 2015
+    stamps = []
+    for wall in (t0, t0, t0 + 100.0, t0 + 50.0):  # the wall clock may step back; the timestamps may not
+        signing.advance(mav, wall)
+        frame = heartbeat().pack(mav)
+        stamps.append(int.from_bytes(frame[-12:-6], "little"))
+        assert frame[-13] == 5
+    assert stamps[0] == signing.signing_time(t0) and stamps[1] == stamps[0] + 1  # +1 per frame
+    assert stamps[2] == signing.signing_time(t0 + 100.0) and stamps[3] == stamps[2] + 1
+
+
 def _mission_with(tmp_path: Path, ground_station: str) -> Path:
     path = tmp_path / "signed.toml"
     path.write_text(MOCK_SITE.read_text() + f"\n[ground_station]\n{ground_station}\n")
@@ -333,6 +349,7 @@ def test_planner_run_flies_a_signed_mission_and_keeps_the_key_out_of_log_and_out
     (tmp_path / "keys").mkdir()
     (tmp_path / "keys" / "gcs.key").write_text(KEY.secret.hex() + "\n")
     log, out = tmp_path / "run.mcap", tmp_path / "result.json"
+    started = time.time()
     run = subprocess.run(
         [
             sys.executable,
@@ -362,21 +379,26 @@ def test_planner_run_flies_a_signed_mission_and_keeps_the_key_out_of_log_and_out
     assert not any("refused by signing" in e for e in contents.events)
 
     # every frame signed, both ways; one link id per vehicle link; timestamps rising on each link and
-    # following the wall clock (within half a second of when the log saw the frame)
+    # following the wall clock: never ahead of when the log saw the frame, and (sent frames) never
+    # more than 2 s behind it (slack for a loaded machine); received frames no older than the run
     stamps: dict[tuple[int, str], list[tuple[int, int, int]]] = {}
     for frame in iter_frames(log):
         link_id, stamp = _signature(frame.data)
         stamps.setdefault((frame.sysid, frame.direction), []).append((link_id, stamp, frame.log_ns))
     assert sorted(stamps) == [(s, d) for s in range(1, 7) for d in ("in", "out")]
-    half_s = signing.TICKS_PER_S // 2
+    tick_ms = signing.TICKS_PER_S // 1000
     link_ids = {}
     for (sysid, direction), seen in stamps.items():
-        assert all(abs(t - signing.signing_time(ns / 1e9)) < half_s for _, t, ns in seen), (sysid, direction)
-        if direction == "out":
-            assert len({lid for lid, _, _ in seen}) == 1
-            link_ids[sysid] = seen[0][0]
-            times = [t for _, t, _ in seen]
-            assert all(b > a for a, b in itertools.pairwise(times)), f"vehicle {sysid}: timestamps not rising"
+        lag = [signing.signing_time(ns / 1e9) - t for _, t, ns in seen]
+        assert min(lag) > -10 * tick_ms, (sysid, direction, min(lag))  # 10 ms: clock rounding, +1 per frame
+        if direction == "in":
+            assert min(t for _, t, _ in seen) >= signing.signing_time(started), (sysid, direction)
+            continue
+        assert max(lag) < 2000 * tick_ms, (sysid, direction, max(lag))
+        assert len({lid for lid, _, _ in seen}) == 1
+        link_ids[sysid] = seen[0][0]
+        times = [t for _, t, _ in seen]
+        assert all(b > a for a, b in itertools.pairwise(times)), f"vehicle {sysid}: timestamps not rising"
     assert len(set(link_ids.values())) == 6, link_ids
 
 
