@@ -27,7 +27,7 @@ from planner.fleets.mavlink import FleetError, MavlinkFleet
 from planner.loop import Generation, MissionOutcome, run_mission
 from planner.mission.geo import to_geodetic
 from planner.mission.schema import Mission, VehicleLink
-from planner.world.plume import Plume
+from planner.world.build import mean_plume
 
 if TYPE_CHECKING:
     from planner.log.process import LogProcess
@@ -75,7 +75,7 @@ class FieldResult:
             "samples": self.engine.samples,
         }
         if mission.simulation is not None:
-            plume = Plume(mission.simulation.sources, mission.simulation.plume)
+            plume = mean_plume(mission.simulation)
             result["success"] = bool(requirement_for(mission, plume)(self.engine))
         return result
 

@@ -19,7 +19,8 @@ import numpy as np
 from planner.mission import Mission
 from planner.mission.geo import GeoPoint, to_geodetic
 from planner.mission.links import expand_template
-from planner.world.plume import Plume
+from planner.world.build import field_rng, gas_field
+from planner.world.field import GasField
 from planner.world.sensor import SensorModel
 from sitl_mock.autopilot import Autopilot, AutopilotConfig, VehicleState
 from sitl_mock.endpoint import Faults, Link, LinkSpec, SimClock
@@ -101,7 +102,7 @@ class Fleet:
         self,
         specs: list[VehicleSpec],
         config: FleetConfig,
-        plume: Plume | None = None,
+        plume: GasField | None = None,
         sensor_model: SensorModel | None = None,
     ) -> None:
         if not specs:
@@ -309,5 +310,5 @@ def fleet_from_mission(
     copter = replace(config.autopilot.copter, max_speed=mission.swarm.speed, gps_noise_m=gps_noise_m)
     ap = replace(config.autopilot, copter=copter, gas=gas or config.autopilot.gas)
     sim = mission.simulation
-    plume = Plume(sim.sources, sim.plume) if sim is not None else None
+    plume = gas_field(sim, field_rng(config.seed, 0), mission.area) if sim is not None else None
     return Fleet(specs, replace(config, autopilot=ap), plume, sim.sensor if sim is not None else None)

@@ -21,6 +21,7 @@ from planner.fleets.sim import SimFleet
 from planner.loop import MissionOutcome, StopReason, run_mission
 from planner.mission.schema import Mission
 from planner.scoring import ClassicalRequirement, ImprovedRequirement, match_sources
+from planner.world.build import field_rng, gas_field, mean_plume
 from planner.world.plume import Plume
 
 StopMode = Literal["requirement", "mission"]
@@ -68,7 +69,7 @@ def build_trial(mission: Mission, seed: int, trial: int) -> tuple[ClassicalCSA, 
         raise ValueError("the mission has no [simulation] block to simulate")
     sim = mission.simulation
     engine_rng, world_rng = trial_streams(seed, trial)
-    plume = Plume(sim.sources, sim.plume)
+    plume = mean_plume(sim)  # ground truth (the sources) and the steady map; the fleet samples ``field``
     engine = make_engine(
         mission.algorithm,
         mission.area,
@@ -76,7 +77,8 @@ def build_trial(mission: Mission, seed: int, trial: int) -> tuple[ClassicalCSA, 
         range(1, mission.swarm.robots + 1),
         engine_rng,
     )
-    fleet = SimFleet(plume, sim.sensor, mission.swarm.speed, world_rng)
+    field = gas_field(sim, field_rng(seed, trial), mission.area)
+    fleet = SimFleet(field, sim.sensor, mission.swarm.speed, world_rng)
     return engine, fleet, plume
 
 

@@ -14,7 +14,7 @@ import numpy as np
 from planner.log.reader import LogContents
 from planner.log.replay import logged_mission
 from planner.log.writer import LogError
-from planner.world.plume import Plume
+from planner.world.build import mean_plume
 
 FORMATS = (".png", ".svg", ".pdf")
 
@@ -43,7 +43,7 @@ def plot_log(log: LogContents, out: Path, at: int | None = None) -> int:
     a = mission.area
     fig, ax = plt.subplots(figsize=(7, 7 * (a.y_max - a.y_min) / max(a.x_max - a.x_min, 1e-9) + 0.6))
     if mission.simulation is not None:
-        plume = Plume(mission.simulation.sources, mission.simulation.plume)
+        plume = mean_plume(mission.simulation)  # the puff plume's time average, for a map
         xs = np.linspace(a.x_min, a.x_max, 200)
         ys = np.linspace(a.y_min, a.y_max, 200)
         field = plume(np.stack(np.meshgrid(xs, ys), axis=-1))

@@ -22,7 +22,7 @@ def _key(loc: tuple) -> str:
     for item in loc:
         if isinstance(item, int):
             parts.append(f"[{item}]")
-        elif not str(item).startswith(("function-", "tagged-union")):
+        elif not str(item).startswith(("function-", "tagged-union", "kind=")):
             parts.append(("." if parts else "") + str(item))
     return "".join(parts)
 

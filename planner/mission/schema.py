@@ -6,12 +6,14 @@ from dataclasses import dataclass, field
 from typing import Annotated, ClassVar
 
 from annotated_types import Ge, Gt, Le, Len
+from pydantic import Discriminator, Tag
 
 from planner.engine.config import SearchConfig
 from planner.engine.geometry import Rect
 from planner.mission.geo import CMAC, GeoPoint
 from planner.mission.links import endpoint_key, expand_template
 from planner.world.plume import PlumeModel, Source
+from planner.world.puff import PuffModel
 from planner.world.sensor import SensorModel
 
 FORBID: dict = {"extra": "forbid"}
@@ -132,6 +134,23 @@ class GroundStation:
     """How long to wait for every vehicle's first heartbeat, wall-clock seconds."""
 
 
+def _plume_kind(value: object) -> str:
+    """The union tag of a [simulation.plume] table from its ``kind``; absent means the steady GDM."""
+    kind = value.get("kind", "gdm") if isinstance(value, dict) else getattr(value, "kind", "gdm")
+    return f"kind={kind}"
+
+
+PlumeConfig = Annotated[
+    Annotated[PlumeModel, Tag("kind=gdm")] | Annotated[PuffModel, Tag("kind=puff")],
+    Discriminator(
+        _plume_kind,
+        custom_error_type="plume_kind",
+        custom_error_message="kind must be 'gdm' (equation (2), the default) or 'puff'",
+    ),
+]
+"""The gas field of a simulation: kind = "gdm" (equation (2), the default) or "puff"."""
+
+
 @dataclass(frozen=True)
 class Simulation:
     """The world the simulated and mock vehicles fly in; never shown to the search engine."""
@@ -139,7 +158,7 @@ class Simulation:
     __pydantic_config__: ClassVar = FORBID
 
     sources: Annotated[tuple[Source, ...], Len(1, 1000)]
-    plume: PlumeModel = PlumeModel()
+    plume: PlumeConfig = PlumeModel()
     sensor: SensorModel = SensorModel()
     speedup: Annotated[float, Gt(0), Le(10000)] = 50.0
     """Simulated seconds per wall-clock second for the mock vehicles."""

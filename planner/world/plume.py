@@ -36,6 +36,8 @@ class PlumeModel:
 
     __pydantic_config__: ClassVar = {"extra": "forbid"}
 
+    kind: Literal["gdm"] = "gdm"
+    """The steady Gaussian dispersion model; ``planner.world.puff.PuffModel`` is the alternative."""
     wind_speed: Annotated[float, Ge(0), Le(50)] = 0.5
     """u in equation (2), m/s."""
     wind_direction_deg: float = 0.0
