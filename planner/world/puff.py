@@ -144,7 +144,9 @@ class PuffField:
         """Each puff's release number at its source (0, 1, ...): thinning keeps multiples of 2^k."""
         self.base_masses: FloatArray = np.empty(0)
         self.steps = 0
-        self._sigma = self._reach = self._peak = np.empty(0)
+        self.sigmas: FloatArray = np.empty(0)
+        """Every live puff's standard deviation, metres."""
+        self._exponent = self._peak = np.empty(0)
 
     @property
     def time(self) -> float:
@@ -183,48 +185,36 @@ class PuffField:
         self._prune()
 
     def _prune(self) -> None:
+        """Thin old puffs, drop the ones too old or out of the area, cache what a query needs."""
         level = np.searchsorted(self._thresholds, self.ages, side="right")
         keep = (self.counts & ((1 << level) - 1)) == 0
-        self.masses = self.base_masses * (1 << level)
         keep &= self.ages <= self.model.max_age_s
+        sigma = np.sqrt(self.model.puff_radius**2 + 2.0 * self.model.diffusion * self.ages)
         if self.bounds is not None:
-            b, reach = self.bounds, self.model.cutoff_radii * self.sigmas()
+            b, reach = self.bounds, self.model.cutoff_radii * sigma
             x, y = self.positions[:, 0], self.positions[:, 1]
             keep &= (x > b.x_min - reach) & (x < b.x_max + reach)
             keep &= (y > b.y_min - reach) & (y < b.y_max + reach)
         if not keep.all():
-            self.positions, self.ages = self.positions[keep], self.ages[keep]
-            self.masses, self.base_masses = self.masses[keep], self.base_masses[keep]
-            self.counts = self.counts[keep]
-        self._sigma = self.sigmas()
-        self._reach = self.model.cutoff_radii * self._sigma
-        self._peak = _GROUND * self.masses / self._sigma**3
-
-    def sigmas(self) -> FloatArray:
-        """Every live puff's standard deviation, metres."""
-        return np.sqrt(self.model.puff_radius**2 + 2.0 * self.model.diffusion * self.ages)
+            self.positions, self.ages, self.counts = self.positions[keep], self.ages[keep], self.counts[keep]
+            self.base_masses, level, sigma = self.base_masses[keep], level[keep], sigma[keep]
+        self.masses = self.base_masses * (1 << level)
+        self.sigmas = sigma
+        self._exponent = -0.5 / sigma**2
+        self._peak = _GROUND * self.masses / sigma**3
 
     def concentration(self, points: ArrayLike, t: float) -> FloatArray:
-        """Sum of the puffs at (..., 2) ground points at time ``t`` (non-decreasing per field)."""
+        """Sum of the puffs at (..., 2) ground points at time ``t`` (non-decreasing per field).
+
+        Dense over points x puffs (thinning keeps the puffs few); a puff contributes exactly 0
+        beyond ``cutoff_radii`` of its sigmas.
+        """
         self.advance_to(t)
         pts = np.asarray(points, dtype=float)
         flat = pts.reshape(-1, 2)
-        out = np.zeros(len(flat))
-        if len(self.ages) and len(flat):
-            lo, hi = flat.min(axis=0), flat.max(axis=0)
-            p, reach = self.positions, self._reach
-            near = (p[:, 0] > lo[0] - reach) & (p[:, 0] < hi[0] + reach)
-            near &= (p[:, 1] > lo[1] - reach) & (p[:, 1] < hi[1] + reach)
-            if near.any():
-                out = self._sum(flat, p[near], self._sigma[near], self._peak[near])
-        return out.reshape(pts.shape[:-1])
-
-    def _sum(self, points: FloatArray, puffs: FloatArray, sigma: FloatArray, peak: FloatArray) -> FloatArray:
-        """Dense sum over the puffs near the points, each cut off at ``cutoff_radii`` sigmas."""
-        dx = points[:, 0, None] - puffs[None, :, 0]
-        dy = points[:, 1, None] - puffs[None, :, 1]
-        scaled = (dx * dx + dy * dy) / (sigma * sigma)
-        cut = self.model.cutoff_radii**2
-        weights = np.exp(-0.5 * np.minimum(scaled, cut))
-        weights[scaled >= cut] = 0.0
-        return weights @ peak
+        dx = flat[:, 0, None] - self.positions[None, :, 0]
+        dy = flat[:, 1, None] - self.positions[None, :, 1]
+        exponent = (dx * dx + dy * dy) * self._exponent
+        weights = np.exp(exponent)
+        weights[exponent < -0.5 * self.model.cutoff_radii**2] = 0.0
+        return (weights @ self._peak).reshape(pts.shape[:-1])
