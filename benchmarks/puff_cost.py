@@ -7,7 +7,8 @@ points walk at 1 m/s in random directions inside the area, as vehicles would, an
 asked every 0.25 simulated seconds in two patterns: "batched", one call with all points per tick
 (what an in-process fleet can do), and "per vehicle", one call per point per tick (what sampling
 vehicle by vehicle costs). Each pattern runs ``--repeats`` times with a new field seed; the
-medians are printed, with the steady GDM's batched cost for comparison. The machine is shared, so
+medians are printed, with the batched cost of the steady GDM and of its intermittent hits
+(``kind = "intermittent"`` with the same mean) for comparison. The machine is shared, so
 medians, not minima.
 """
 
@@ -25,6 +26,7 @@ from planner.mission import load_mission
 from planner.mission.schema import Mission
 from planner.world.build import gas_field, mean_plume
 from planner.world.field import GasField
+from planner.world.intermittent import IntermittentField, IntermittentModel
 
 MISSION = Path(__file__).resolve().parent.parent / "missions" / "paper-4-sources-puff.toml"
 RATE_HZ = 4.0
@@ -75,14 +77,18 @@ def main() -> None:
     assert sim is not None
     ticks = int(args.hours * 3600 * RATE_HZ)
     path = walks(mission, args.points, ticks, np.random.default_rng(0))
-    walls: dict[str, list[float]] = {"batched": [], "per vehicle": [], "GDM batched": []}
+    walls: dict[str, list[float]] = {"batched": [], "per vehicle": [], "GDM": [], "intermittent": []}
     puffs: list[int] = []
     for r in range(args.repeats):
         for name, run in (("batched", batched), ("per vehicle", per_vehicle)):
             field = gas_field(sim, np.random.default_rng(r), mission.area)
             walls[name].append(timed(run, field, path) / args.hours)
             puffs.append(len(field.ages))  # type: ignore[attr-defined]
-        walls["GDM batched"].append(timed(batched, mean_plume(sim), path) / args.hours)
+        gdm = mean_plume(sim)
+        walls["GDM"].append(timed(batched, gdm, path) / args.hours)
+        hits = IntermittentModel(**{f: getattr(gdm.model, f) for f in ("wind_speed", "diffusion")})
+        field = IntermittentField(sim.sources, hits, np.random.default_rng(r))
+        walls["intermittent"].append(timed(batched, field, path) / args.hours)
     print(
         f"puff plume of {MISSION.name}: {args.points} points at {RATE_HZ:g} Hz, "
         f"{args.hours:g} simulated h, {args.repeats} repeats; {statistics.median(puffs):.0f} live puffs "

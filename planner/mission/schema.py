@@ -12,6 +12,7 @@ from planner.engine.config import SearchConfig
 from planner.engine.geometry import Rect
 from planner.mission.geo import CMAC, GeoPoint
 from planner.mission.links import endpoint_key, expand_template
+from planner.world.intermittent import IntermittentModel
 from planner.world.plume import PlumeModel, Source
 from planner.world.puff import PuffModel
 from planner.world.sensor import SensorModel
@@ -141,14 +142,16 @@ def _plume_kind(value: object) -> str:
 
 
 PlumeConfig = Annotated[
-    Annotated[PlumeModel, Tag("kind=gdm")] | Annotated[PuffModel, Tag("kind=puff")],
+    Annotated[PlumeModel, Tag("kind=gdm")]
+    | Annotated[PuffModel, Tag("kind=puff")]
+    | Annotated[IntermittentModel, Tag("kind=intermittent")],
     Discriminator(
         _plume_kind,
         custom_error_type="plume_kind",
-        custom_error_message="kind must be 'gdm' (equation (2), the default) or 'puff'",
+        custom_error_message="kind must be 'gdm' (equation (2), the default), 'puff' or 'intermittent'",
     ),
 ]
-"""The gas field of a simulation: kind = "gdm" (equation (2), the default) or "puff"."""
+"""The gas field of a simulation: kind = "gdm" (equation (2), the default), "puff" or "intermittent"."""
 
 
 @dataclass(frozen=True)

@@ -15,6 +15,7 @@ import numpy as np
 
 from planner.engine.geometry import Rect
 from planner.world.field import GasField
+from planner.world.intermittent import IntermittentField, IntermittentModel
 from planner.world.plume import Plume
 from planner.world.puff import PuffField, PuffModel
 
@@ -23,18 +24,20 @@ if TYPE_CHECKING:
 
 
 def gas_field(simulation: Simulation, rng: np.random.Generator, area: Rect | None = None) -> GasField:
-    """The field the vehicles sample: the steady GDM (draws nothing) or the puff plume.
+    """The field the vehicles sample: the steady GDM (draws nothing), the puff plume or the GDM's hits.
 
     ``area`` lets the puff plume drop puffs that have left it; without one they age out.
     """
     model = simulation.plume
     if isinstance(model, PuffModel):
         return PuffField(simulation.sources, model, rng, area)
+    if isinstance(model, IntermittentModel):
+        return IntermittentField(simulation.sources, model, rng)
     return Plume(simulation.sources, model)
 
 
 def mean_plume(simulation: Simulation) -> Plume:
-    """The steady equation-(2) field of the simulation: itself for the GDM, the equivalent for puffs."""
+    """The steady equation-(2) field of the simulation: the GDM, the hits' mean or the puffs' mean."""
     model = simulation.plume
     if isinstance(model, PuffModel):
         return Plume(simulation.sources, model.equivalent_gdm())
