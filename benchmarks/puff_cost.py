@@ -7,9 +7,9 @@ points walk at 1 m/s in random directions inside the area, as vehicles would, an
 asked every 0.25 simulated seconds in two patterns: "batched", one call with all points per tick
 (what an in-process fleet can do), and "per vehicle", one call per point per tick (what sampling
 vehicle by vehicle costs). Each pattern runs ``--repeats`` times with a new field seed; the
-medians are printed, with the batched cost of the steady GDM and of its intermittent hits
-(``kind = "intermittent"`` with the same mean) for comparison. The machine is shared, so
-medians, not minima.
+medians of wall and of this process's CPU seconds are printed, with the batched cost of the
+steady GDM and of its intermittent hits (``kind = "intermittent"``, same mean) for comparison.
+The machine is shared, so medians, not minima, and CPU beside wall.
 """
 
 from __future__ import annotations
@@ -60,10 +60,13 @@ def per_vehicle(field: GasField, path: np.ndarray) -> float:
     return total
 
 
-def timed(run: Callable[[GasField, np.ndarray], float], field: GasField, path: np.ndarray) -> float:
-    t = time.perf_counter()
+def timed(
+    run: Callable[[GasField, np.ndarray], float], field: GasField, path: np.ndarray
+) -> tuple[float, float]:
+    """(wall, this process's CPU) seconds of one run: on a shared machine the two differ."""
+    wall, cpu = time.perf_counter(), time.process_time()
     run(field, path)
-    return time.perf_counter() - t
+    return time.perf_counter() - wall, time.process_time() - cpu
 
 
 def main() -> None:
@@ -77,18 +80,25 @@ def main() -> None:
     assert sim is not None
     ticks = int(args.hours * 3600 * RATE_HZ)
     path = walks(mission, args.points, ticks, np.random.default_rng(0))
-    walls: dict[str, list[float]] = {"batched": [], "per vehicle": [], "GDM": [], "intermittent": []}
+    names = ("batched", "per vehicle", "GDM", "intermittent")
+    walls: dict[str, list[float]] = {name: [] for name in names}
+    cpus: dict[str, list[float]] = {name: [] for name in names}
     puffs: list[int] = []
+    gdm = mean_plume(sim)
+    hits = IntermittentModel(**{f: getattr(gdm.model, f) for f in ("wind_speed", "diffusion")})
     for r in range(args.repeats):
-        for name, run in (("batched", batched), ("per vehicle", per_vehicle)):
-            field = gas_field(sim, np.random.default_rng(r), mission.area)
-            walls[name].append(timed(run, field, path) / args.hours)
-            puffs.append(len(field.ages))  # type: ignore[attr-defined]
-        gdm = mean_plume(sim)
-        walls["GDM"].append(timed(batched, gdm, path) / args.hours)
-        hits = IntermittentModel(**{f: getattr(gdm.model, f) for f in ("wind_speed", "diffusion")})
-        field = IntermittentField(sim.sources, hits, np.random.default_rng(r))
-        walls["intermittent"].append(timed(batched, field, path) / args.hours)
+        runs = (
+            ("batched", batched, gas_field(sim, np.random.default_rng(r), mission.area)),
+            ("per vehicle", per_vehicle, gas_field(sim, np.random.default_rng(r), mission.area)),
+            ("GDM", batched, gdm),
+            ("intermittent", batched, IntermittentField(sim.sources, hits, np.random.default_rng(r))),
+        )
+        for name, run, field in runs:
+            wall, cpu = timed(run, field, path)
+            walls[name].append(wall / args.hours)
+            cpus[name].append(cpu / args.hours)
+            if name == "batched":
+                puffs.append(len(field.ages))  # type: ignore[attr-defined]
     print(
         f"puff plume of {MISSION.name}: {args.points} points at {RATE_HZ:g} Hz, "
         f"{args.hours:g} simulated h, {args.repeats} repeats; {statistics.median(puffs):.0f} live puffs "
@@ -96,7 +106,10 @@ def main() -> None:
     )
     for name, values in walls.items():
         shown = ", ".join(f"{v:.2f}" for v in values)
-        print(f"  {name:12s} median {statistics.median(values):6.2f} wall s per simulated hour ({shown})")
+        print(
+            f"  {name:12s} median {statistics.median(values):6.2f} wall s per simulated hour ({shown}); "
+            f"CPU {statistics.median(cpus[name]):6.2f} s"
+        )
     ratio = statistics.median(walls["per vehicle"]) / statistics.median(walls["batched"])
     print(f"  per vehicle / batched: {ratio:.1f}x")
 
