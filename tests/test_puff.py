@@ -239,7 +239,7 @@ def test_the_puff_mission_loads_and_its_mean_is_the_paper_gdm():
     [
         (
             {"kind": "smoke"},
-            r"simulation\.plume: kind must be 'gdm' \(equation \(2\), the default\), 'puff' or 'inter"
+            r"simulation\.plume: kind must be 'gdm' \(equation \(2\), the default\), 'puff' or 'inter",
         ),
         ({"kind": 3}, r"simulation\.plume: kind must be"),
         ({"kind": "puff", "release_rate": -1.0}, r"simulation\.plume\.release_rate: .*greater than 0"),

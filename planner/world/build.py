@@ -48,8 +48,8 @@ def field_rng(seed: int, trial: int) -> np.random.Generator:
     """The gas field's generator of trial ``trial`` of ``seed``: a child of the trial's world stream.
 
     The world stream is the second child of ``SeedSequence([seed, trial])``, as in
-    ``planner.experiments.montecarlo.trial_streams``; ``planner run --seed S`` uses trial 0, so a
-    mission flies through the same puffs as trial 0 of ``planner simulate --seed S``.
+    ``planner.experiments.montecarlo.trial_streams``; the mock vehicles of ``planner run --seed S``
+    use trial 0, the same realisation of the plume as trial 0 of ``planner simulate --seed S``.
     """
     world = np.random.SeedSequence([seed, trial]).spawn(2)[1]
     return np.random.default_rng(world.spawn(1)[0])
