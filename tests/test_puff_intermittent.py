@@ -24,7 +24,7 @@ def test_the_time_average_is_the_gdm_and_far_away_most_windows_read_nothing():
     values = np.array([field.concentration(POINTS, t) for t in np.arange(0.0, 4000.0, 0.5)])
     mean = Plume(SOURCES, PlumeModel())(POINTS)
     # 8000 independent windows: the relative standard error is 1 / sqrt(8000 c / c_hit), at most
-    # 4.4 % at the faintest point (c = 0.026); 15 % is over 3 of them.
+    # 4.9 % at the faintest point (c = 0.026); 15 % is 3 of them (measured: within 4.3 %).
     assert values.mean(axis=0) == pytest.approx(mean, rel=0.15)
     assert np.all(np.mod(values, MODEL.hit_concentration) == 0)  # whole hits only
     silent = (values == 0).mean(axis=0)
