@@ -37,7 +37,7 @@ class PlumeModel:
     __pydantic_config__: ClassVar = {"extra": "forbid"}
 
     kind: Literal["gdm"] = "gdm"
-    """The steady Gaussian dispersion model; ``planner.world.puff.PuffModel`` is the alternative."""
+    """This steady model; [simulation.plume] may also choose "puff" or "intermittent" (docs/plumes.md)."""
     wind_speed: Annotated[float, Ge(0), Le(50)] = 0.5
     """u in equation (2), m/s."""
     wind_direction_deg: float = 0.0
