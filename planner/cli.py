@@ -210,6 +210,14 @@ def _run(args: argparse.Namespace, mission: Mission) -> int:
             file=sys.stderr,
         )
         return 2
+    if mission.vehicles is None and mission.swarm.robots >= mission.ground_station.sysid:
+        print(
+            f"planner run: error: {args.mission}: swarm.robots {mission.swarm.robots}: mock vehicles take "
+            f"system ids 1 to {mission.swarm.robots}, which must stay below ground_station.sysid "
+            f"{mission.ground_station.sysid} (MAVLink allows 1 to 255)",
+            file=sys.stderr,
+        )
+        return 2
     speedup = args.speedup or (mission.simulation.speedup if mission.simulation else 1.0)
     view = LiveView(f"{mission.site.name}: {algorithm_label(mission.algorithm.name)}", mission.swarm.robots)
     engines = []

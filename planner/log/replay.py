@@ -7,7 +7,6 @@ vehicle order; ``trial_streams(seed, 0)``) and flies it through ``run_mission`` 
 
 from __future__ import annotations
 
-import tomllib
 from collections import Counter
 from dataclasses import dataclass
 from typing import Any
@@ -20,7 +19,7 @@ from planner.log.reader import LogContents
 from planner.log.writer import LogError
 from planner.loop import run_mission
 from planner.mission import Mission, MissionError
-from planner.mission.load import parse_mission
+from planner.mission.load import parse_mission_text
 
 
 def logged_mission(log: LogContents) -> Mission:
@@ -28,8 +27,8 @@ def logged_mission(log: LogContents) -> Mission:
     if log.mission_text is None or log.run is None:
         raise LogError(f"{log.path}: the log holds no mission file or run record: cannot replay it")
     try:
-        return parse_mission(tomllib.loads(log.mission_text), f"{log.path}:{r.MISSION_ATTACHMENT}")
-    except (tomllib.TOMLDecodeError, MissionError) as exc:
+        return parse_mission_text(log.mission_text, f"{log.path}:{r.MISSION_ATTACHMENT}")
+    except MissionError as exc:
         raise LogError(f"{log.path}: the logged mission file does not load ({exc})") from None
 
 

@@ -31,7 +31,7 @@ class Site:
 class Swarm:
     __pydantic_config__: ClassVar = FORBID
 
-    robots: Annotated[int, Ge(1)]
+    robots: Annotated[int, Ge(1), Le(10_000)]
     speed: Annotated[float, Gt(0)] = 1.0
     """Horizontal flight speed, m/s (the paper's 3600 m/h)."""
     start: Rect | None = None
@@ -171,12 +171,20 @@ class Mission:
                 f"({self.swarm.robots}): no territory could ever be declared"
             )
         if self.vehicles is not None:
-            links = self.vehicle_links
+            try:
+                links = self.vehicle_links
+            except ValueError as exc:
+                raise ValueError(f"vehicles.connection: {exc}") from None
             if len(links) != self.swarm.robots:
                 raise ValueError(
                     f"vehicles.links lists {len(links)} vehicles but swarm.robots is {self.swarm.robots}"
                 )
             _no_duplicates("system id", [str(link.sysid) for link in links])
+            if max(link.sysid for link in links) > 255:
+                raise ValueError(
+                    f"vehicles: system ids run up to {max(link.sysid for link in links)} "
+                    "(sysid_base + swarm.robots - 1): MAVLink allows 1 to 255"
+                )
             _no_duplicates("port", [k for k in (endpoint_key(link.connection) for link in links) if k])
             if self.ground_station.sysid in {link.sysid for link in links}:
                 raise ValueError(f"ground_station.sysid {self.ground_station.sysid} is also a vehicle's")
