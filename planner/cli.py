@@ -272,6 +272,13 @@ def _replay(args: argparse.Namespace) -> int:
 
     log = read_log(args.log)
     data = summary(log)
+    if args.verify and log.truncated and (log.mission_text is None or log.run is None):
+        from planner.log.reader import LogIncomplete
+        from planner.log.replay import incomplete_message
+
+        raise LogIncomplete(
+            f"{incomplete_message(log)}; nothing to verify without the mission and run record"
+        )
     if args.verify:
         check = verify(log)
         data["verify"] = {
@@ -304,6 +311,11 @@ def _replay(args: argparse.Namespace) -> int:
         if not args.json:
             print(f"planner replay: diverged at {data['verify']['divergence']}", file=sys.stderr)
         return 1
+    if log.truncated:
+        from planner.log.reader import LogIncomplete
+        from planner.log.replay import incomplete_message
+
+        raise LogIncomplete(incomplete_message(log))
     return 0
 
 
@@ -311,8 +323,12 @@ def _recover(args: argparse.Namespace) -> int:
     from planner.log.recover import recover
 
     done = recover(args.log, args.out)
-    state = f"it was truncated: {done.problem}" if done.truncated else "it was complete"
-    print(f"{args.out}: {done.messages} messages recovered from {args.log} ({state})")
+    kind = "damaged" if done.damaged else "truncated"
+    state = f"it was {kind}: {done.problem}" if done.truncated else "it was complete"
+    print(
+        f"{args.out}: {done.messages} messages ({done.generations} generations) recovered from {args.log} "
+        f"({state})"
+    )
     return 0
 
 
@@ -328,9 +344,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if not getattr(args, "needs_mission", True):
         from planner.log import LogError
+        from planner.log.reader import LogIncomplete
 
         try:
             return args.handler(args)
+        except LogIncomplete as exc:  # the command did what it could: the output says what was read
+            print(f"planner {args.command}: error: {exc}", file=sys.stderr)
+            return 3
         except LogError as exc:
             print(f"planner {args.command}: error: {exc}", file=sys.stderr)
             return 2

@@ -104,7 +104,7 @@ def test_a_sigkilled_planner_and_log_writer_leave_a_log_that_replays_as_truncate
     assert log.run is not None and log.mission_text == SITE.read_text()
 
     replay = _planner("replay", str(log_path), "--json", "--verify")
-    assert replay.returncode == 0, replay.stderr
+    assert replay.returncode == 3, replay.stderr  # 3: an incomplete log, summarised as far as it goes
     data = json.loads(replay.stdout)
     assert data["truncated"] and not data["complete"] and data["problem"]
     assert data["verify"]["ok"] and data["verify"]["generations"] == len(log.generations)

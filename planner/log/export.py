@@ -10,13 +10,14 @@ from __future__ import annotations
 import struct
 from pathlib import Path
 
-from planner.log.reader import iter_frames
+from planner.log.reader import LogIncomplete, LogStream, iter_frames
 from planner.log.writer import LogError
 
 
 def export_tlog(source: str | Path, target: str | Path) -> int:
     """Write every logged frame of ``source`` to ``target``; returns the number of frames."""
-    frames = sorted(iter_frames(source), key=lambda f: f.log_ns)  # stable: file order at equal times
+    stream = LogStream(source)
+    frames = sorted(iter_frames(stream), key=lambda f: f.log_ns)  # stable: file order at equal times
     try:
         with Path(target).open("wb") as out:
             for frame in frames:
@@ -24,4 +25,9 @@ def export_tlog(source: str | Path, target: str | Path) -> int:
                 out.write(frame.data)
     except OSError as exc:
         raise LogError(f"{target}: cannot write ({exc.strerror or exc})") from None
+    if stream.truncated:
+        raise LogIncomplete(
+            f"{source}: {'damaged' if stream.damaged else 'incomplete'} log: {stream.problem}; "
+            f"wrote the {len(frames)} frames read before it to {target}"
+        )
     return len(frames)

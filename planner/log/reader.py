@@ -3,7 +3,9 @@
 A log whose process was killed has no summary, no indexes and perhaps half a chunk at its end, so
 the log is read front to back with the ``mcap`` library's ``StreamReader`` (records in file order,
 chunks decompressed as they come) and the first record that cannot be read marks the truncation:
-everything before it is kept.
+everything before it is kept. A record cut off by the end of the file is a truncation (a killed
+writer); one that fails its CRC or does not decode inside the file is damage (a bad disk, a bad
+copy): both say where, and the commands report what was read before it and exit 3.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ from __future__ import annotations
 import io
 import json
 import struct
+import zlib
 from collections import Counter
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -20,6 +23,7 @@ from typing import Any
 import lz4.frame
 import zstandard
 from mcap.data_stream import ReadDataStream
+from mcap.exceptions import EndOfFile, RecordLengthLimitExceeded
 from mcap.reader import make_reader
 from mcap.records import (
     Attachment,
@@ -34,17 +38,23 @@ from mcap.records import (
     Metadata,
     Schema,
 )
-from mcap.stream_reader import StreamReader
+from mcap.stream_reader import CRCValidationError, StreamReader
 
 from planner.log import records as r
 from planner.log.writer import LogError
 
 MAGIC = b"\x89MCAP0\r\n"
+_FOOTER_BYTES = 1 + 8 + 8 + 8 + 4  # opcode, length, summary_start, summary_offset_start, summary_crc
+
+
+class LogIncomplete(LogError):
+    """A command did what it could with a truncated or damaged log; the message says what was read."""
 
 
 class LogStream:
     """The data records of one log in file order; after iterating, ``truncated`` and ``problem`` say
-    whether (and where) it ended early, and ``indexed`` whether it has a summary section."""
+    whether (and where) it ended early, ``damaged`` whether that was corruption inside the file rather
+    than its end, and ``indexed`` whether it has a usable summary section."""
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
@@ -64,6 +74,7 @@ class LogStream:
             )
         self.size = self.path.stat().st_size
         self.truncated = False
+        self.damaged = False
         self.problem = ""
         self.indexed = False
         self.data_end = False
@@ -72,7 +83,8 @@ class LogStream:
 
     def __iter__(self) -> Iterator[McapRecord]:
         with self.path.open("rb") as f:
-            reader = StreamReader(f, validate_crcs=True)
+            # no record is larger than the file: a damaged length field must not allocate gigabytes
+            reader = StreamReader(f, validate_crcs=True, record_size_limit=self.size)
             records = reader.records
             good = len(MAGIC)
             while True:
@@ -80,18 +92,31 @@ class LogStream:
                     record = next(records)
                 except StopIteration:
                     break
-                except Exception as exc:  # a cut-off record: EndOfFile, a bad chunk, a CRC mismatch ...
-                    self.truncated = True
-                    where = f"readable up to byte {good} of {self.size}"
-                    self.problem = (
-                        f"truncated {where} ({type(exc).__name__}{': ' + str(exc) if str(exc) else ''})"
+                except Exception as exc:  # EndOfFile, a bad chunk, a CRC mismatch, an unknown record ...
+                    cut = isinstance(exc, EndOfFile | RecordLengthLimitExceeded) or self._runs_past_end(
+                        f, good
                     )
+                    reason = _ENDED if good == self.size else _CUT if cut else _damage(exc)
+                    self.fail(reason, damaged=not cut, at=good)
                     return
                 good = f.tell()
                 if isinstance(record, DataEnd):
                     self.data_end = True
                 elif isinstance(record, Footer):
                     self.indexed = record.summary_start != 0
+                    if self.indexed and not _summary_crc_ok(f, record, good):
+                        self.damaged, self.indexed = True, False
+                        self.problem = (
+                            "the summary section fails its CRC check (every record was read front to back)"
+                        )
+                    f.seek(good)
+                    tail = f.read()
+                    if tail != MAGIC:
+                        cut = len(tail) < len(MAGIC) and MAGIC.startswith(tail)
+                        self.truncated, self.indexed = cut, False
+                        self.damaged = self.damaged or not cut
+                        what = "is cut short" if cut else "is damaged"
+                        self.problem = f"the closing magic after the footer {what} (every record was read)"
                     return
                 if self.data_end:
                     continue  # the summary section repeats schemas and channels: not data
@@ -100,6 +125,70 @@ class LogStream:
                 elif isinstance(record, Channel):
                     self.channels[record.id] = record
                 yield record
+
+    def _runs_past_end(self, f: Any, at: int) -> bool:
+        f.seek(at)
+        head = f.read(9)
+        return len(head) < 9 or at + 9 + struct.unpack("<BQ", head)[1] > self.size
+
+    def fail(self, reason: str, damaged: bool, at: int | None = None) -> None:
+        """Stop here (at byte ``at`` when known): nothing after it is read."""
+        self.truncated = True
+        self.damaged = self.damaged or damaged
+        where = "" if at is None else f"readable up to byte {at} of {self.size}: "
+        self.problem = f"{where}{reason}"
+
+
+_ENDED = "the file ends there, before its summary section (the writer never finished)"
+_CUT = "the record there runs past the end of the file (cut short, or its length field is damaged)"
+
+
+def _damage(exc: Exception) -> str:
+    """What a read error means, in words (the mcap library's exceptions name the record type)."""
+    if isinstance(exc, CRCValidationError):
+        record = exc.record
+        what = "the data section" if isinstance(record, DataEnd) else f"a {type(record).__name__.lower()}"
+        return f"{what} fails its CRC check"
+    if isinstance(exc, zstandard.ZstdError) or (isinstance(exc, RuntimeError) and "LZ4" in str(exc)):
+        return "a chunk does not decompress"
+    detail = f": {exc}" if str(exc) else ""
+    return f"a record does not parse ({type(exc).__name__}{detail})"
+
+
+def _summary_crc_ok(f: Any, footer: Footer, footer_end: int) -> bool:
+    """The footer's CRC of the summary section (the indexes the fast path trusts), when it has one."""
+    end = footer_end - 4
+    if footer.summary_crc == 0:
+        return True
+    if not len(MAGIC) <= footer.summary_start <= end:
+        return False
+    here = f.tell()
+    f.seek(footer.summary_start)
+    crc = zlib.crc32(f.read(end - footer.summary_start))
+    f.seek(here)
+    return crc == footer.summary_crc
+
+
+def _data_crc_ok(f: Any, summary_start: int) -> bool | None:
+    """The Data End record's CRC of every byte before it (what the linear reader checks too); None
+    when the writer wrote none (then every chunk's own CRC is checked instead)."""
+    end = summary_start - (1 + 8 + 4)
+    if end < len(MAGIC):
+        return False
+    f.seek(end)
+    opcode, length, expected = struct.unpack("<BQI", f.read(13))
+    if opcode != 0x0F or length != 4:
+        return False
+    if expected == 0:
+        return None
+    f.seek(0)
+    crc, left = 0, end
+    while left > 0:
+        block = f.read(min(left, 1 << 20))
+        if not block:
+            return False
+        crc, left = zlib.crc32(block, crc), left - len(block)
+    return crc == expected
 
 
 @dataclass(frozen=True)
@@ -132,6 +221,8 @@ class LogContents:
     indexed: bool
     message_count: int
     frames: dict[str, list[tuple[int, bytes]]] = field(default_factory=dict, repr=False)
+    damaged: bool = False
+    """``truncated`` by corruption inside the file (a CRC mismatch, a record that does not decode)."""
     """Raw frames per topic as (MCAP sequence, bytes), only when asked for (``keep_frames``)."""
 
     @property
@@ -179,13 +270,17 @@ def read_log(path: str | Path, keep_frames: bool = False) -> LogContents:
             if channel is None:
                 continue
             topic = channel.topic
-            if topic == r.GENERATION_TOPIC:
-                generations.append(r.GenerationRecord.from_json(json.loads(record.data)))
-            elif topic == r.EVENT_TOPIC:
-                events.append(json.loads(record.data)["text"])
-            elif topic == r.RESULT_TOPIC:
-                result = json.loads(record.data)
-            elif keep_frames and channel.message_encoding == r.FRAME_ENCODING:
+            try:
+                if topic == r.GENERATION_TOPIC:
+                    generations.append(r.GenerationRecord.from_json(json.loads(record.data)))
+                elif topic == r.EVENT_TOPIC:
+                    events.append(json.loads(record.data)["text"])
+                elif topic == r.RESULT_TOPIC:
+                    result = json.loads(record.data)
+            except (ValueError, KeyError, TypeError, IndexError) as exc:  # a CRC-less chunk's bad bytes
+                stream.fail(f"a {topic} record does not decode ({type(exc).__name__})", True)
+                break
+            if keep_frames and channel.message_encoding == r.FRAME_ENCODING:
                 frames.setdefault(topic, []).append((record.sequence, bytes(record.data)))
         elif isinstance(record, Header):
             library = record.library
@@ -224,6 +319,7 @@ def read_log(path: str | Path, keep_frames: bool = False) -> LogContents:
         start_ns=start,
         end_ns=end,
         truncated=stream.truncated or not stream.indexed,
+        damaged=stream.damaged,
         problem=stream.problem
         or ("" if stream.indexed else "no summary section (the writer never finished)"),
         indexed=stream.indexed,
@@ -240,6 +336,19 @@ def _read_indexed(path: Path) -> LogContents | None:
             summary = reader.get_summary()
             if summary is None or summary.statistics is None or not summary.chunk_indexes:
                 return None
+            size = path.stat().st_size
+            f.seek(size - len(MAGIC) - _FOOTER_BYTES)
+            tail = f.read(_FOOTER_BYTES + len(MAGIC))
+            if tail[_FOOTER_BYTES:] != MAGIC:
+                return None
+            opcode, _, start, summary_offsets, crc = struct.unpack("<BQQQI", tail[:_FOOTER_BYTES])
+            if opcode != 0x02 or not _summary_crc_ok(
+                f, Footer(start, summary_offsets, crc), size - len(MAGIC)
+            ):
+                return None
+            whole = _data_crc_ok(f, start)
+            if whole is False:
+                return None
             library = reader.get_header().library
             attachments = {a.name: a.data for a in reader.iter_attachments()}
             metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
@@ -251,10 +360,12 @@ def _read_indexed(path: Path) -> LogContents | None:
                     for c in wanted
                     if c in chunk_index.message_index_offsets
                 ]
-                if not offsets:
+                if not offsets and whole:
                     continue
                 f.seek(chunk_index.chunk_start_offset + 1 + 8)
-                data = _chunk_bytes(Chunk.read(ReadDataStream(f)))
+                data = _chunk_bytes(Chunk.read(ReadDataStream(f)))  # checks the chunk's CRC
+                if not offsets:
+                    continue
                 for offset in offsets:
                     f.seek(offset)
                     head = ReadDataStream(f)
@@ -267,17 +378,17 @@ def _read_indexed(path: Path) -> LogContents | None:
                         found.append(
                             (chunk_index.chunk_start_offset, at, wanted[message.channel_id], message.data)
                         )
+        found.sort()
+        generations, events, result = [], [], None
+        for _, _, topic, payload in found:
+            if topic == r.GENERATION_TOPIC:
+                generations.append(r.GenerationRecord.from_json(json.loads(payload)))
+            elif topic == r.EVENT_TOPIC:
+                events.append(json.loads(payload)["text"])
+            else:
+                result = json.loads(payload)
     except Exception:  # any damage the summary does not show: the linear reader says what it is
         return None
-    found.sort()
-    generations, events, result = [], [], None
-    for _, _, topic, payload in found:
-        if topic == r.GENERATION_TOPIC:
-            generations.append(r.GenerationRecord.from_json(json.loads(payload)))
-        elif topic == r.EVENT_TOPIC:
-            events.append(json.loads(payload)["text"])
-        else:
-            result = json.loads(payload)
     stats = summary.statistics
     channels = tuple(
         ChannelCount(
@@ -317,12 +428,16 @@ def _read_indexed(path: Path) -> LogContents | None:
 
 def _chunk_bytes(chunk: Chunk) -> bytes:
     if chunk.compression == "zstd":
-        return zstandard.decompress(chunk.data, chunk.uncompressed_size)
-    if chunk.compression == "lz4":
-        return lz4.frame.decompress(chunk.data)
-    if chunk.compression:
+        data = zstandard.decompress(chunk.data, chunk.uncompressed_size)
+    elif chunk.compression == "lz4":
+        data = lz4.frame.decompress(chunk.data)
+    elif chunk.compression:
         raise LogError(f"unsupported chunk compression {chunk.compression!r}")
-    return chunk.data
+    else:
+        data = chunk.data
+    if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
+        raise LogError("chunk CRC mismatch")
+    return data
 
 
 @dataclass(frozen=True)
@@ -336,9 +451,10 @@ class Frame:
     data: bytes
 
 
-def iter_frames(path: str | Path, directions: tuple[str, ...] = r.DIRECTIONS) -> Iterator[Frame]:
-    """The raw frames in file order (the log's time order), from a complete or truncated log."""
-    stream = LogStream(path)
+def iter_frames(path: str | Path | LogStream, directions: tuple[str, ...] = r.DIRECTIONS) -> Iterator[Frame]:
+    """The raw frames in file order (the log's time order), from a complete or truncated log (pass a
+    ``LogStream`` to see afterwards whether and where it ended early)."""
+    stream = path if isinstance(path, LogStream) else LogStream(path)
     for record in stream:
         if isinstance(record, Message):
             channel = stream.channels.get(record.channel_id)

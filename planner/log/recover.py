@@ -22,6 +22,8 @@ class Recovered:
     messages: int
     truncated: bool
     problem: str
+    generations: int = 0
+    damaged: bool = False
 
 
 def recover(source: str | Path, target: str | Path) -> Recovered:
@@ -32,18 +34,23 @@ def recover(source: str | Path, target: str | Path) -> Recovered:
         raise LogError(f"{target}: the recovered copy must not overwrite the log it is made from")
     schema_ids: dict[int, int] = {}
     channel_ids: dict[int, int] = {}
-    messages = 0
+    planner_generations: set[int] = set()
+    messages = generations = 0
     try:
         out = target.open("wb")
     except OSError as exc:
         raise LogError(f"{target}: cannot write ({exc.strerror or exc})") from None
     with out:
-        writer = Writer(out, chunk_size=CHUNK_BYTES * 16, compression=CompressionType.ZSTD)
+        writer = Writer(
+            out, chunk_size=CHUNK_BYTES * 16, compression=CompressionType.ZSTD, enable_data_crcs=True
+        )
         writer.start(profile=r.PROFILE, library="planner log recover")
         for record in stream:
             if isinstance(record, Schema) and record.id not in schema_ids:
                 schema_ids[record.id] = writer.register_schema(record.name, record.encoding, record.data)
             elif isinstance(record, Channel) and record.id not in channel_ids:
+                if record.topic == r.GENERATION_TOPIC:
+                    planner_generations.add(record.id)
                 channel_ids[record.id] = writer.register_channel(
                     record.topic,
                     record.message_encoding,
@@ -59,6 +66,7 @@ def recover(source: str | Path, target: str | Path) -> Recovered:
                     record.sequence,
                 )
                 messages += 1
+                generations += record.channel_id in planner_generations
             elif isinstance(record, Attachment):
                 writer.add_attachment(
                     record.create_time, record.log_time, record.name, record.media_type, record.data
@@ -66,4 +74,5 @@ def recover(source: str | Path, target: str | Path) -> Recovered:
             elif isinstance(record, Metadata):
                 writer.add_metadata(record.name, record.metadata)
         writer.finish()
-    return Recovered(messages, stream.truncated or not stream.indexed, stream.problem)
+    problem = stream.problem or ("" if stream.indexed else "no summary section (the writer never finished)")
+    return Recovered(messages, stream.truncated or not stream.indexed, problem, generations, stream.damaged)

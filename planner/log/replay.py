@@ -56,6 +56,7 @@ def summary(log: LogContents) -> dict[str, Any]:
         "log": str(log.path),
         "complete": not log.truncated,
         "truncated": log.truncated,
+        "damaged": log.damaged,
         "problem": log.problem,
         "planner": log.library,
         "site": site,
@@ -73,6 +74,20 @@ def summary(log: LogContents) -> dict[str, Any]:
         "messages": log.message_count,
         "message_counts": dict(sorted(per_type.items())),
     }
+
+
+def incomplete_message(log: LogContents) -> str:
+    """One line for a truncated or damaged log: what is wrong and what could still be read."""
+    frames = {"in": 0, "out": 0}
+    for c in log.channels:
+        framed = r.parse_frame_topic(c.topic)
+        if framed is not None:
+            frames[framed[1]] += c.messages
+    return (
+        f"{log.path}: {'damaged' if log.damaged else 'incomplete'} log: {log.problem}; read "
+        f"{len(log.generations)} generations, {frames['in']} frames received and {frames['out']} sent "
+        "before it (planner log recover writes an indexed copy of what is readable)"
+    )
 
 
 @dataclass(frozen=True)

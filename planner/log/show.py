@@ -6,7 +6,8 @@ from typing import Any
 
 
 def print_log_summary(data: dict[str, Any]) -> None:
-    state = "complete" if data["complete"] else f"TRUNCATED: {data['problem']}"
+    damaged = "DAMAGED" if data.get("damaged") else "TRUNCATED"
+    state = "complete" if data["complete"] else f"{damaged}: {data['problem']}"
     print(f"{data['log']}: {state}")
     print(f"  site        {data['site'] or '-'}   seed {data['seed']}   written by {data['planner'] or '-'}")
     vehicles = data["vehicles"]

@@ -56,7 +56,9 @@ class MissionLog:
             self._file: IO[bytes] = path.open("wb")
         except OSError as exc:
             raise LogError(f"{path}: cannot write the log ({exc.strerror or exc})") from None
-        self._writer = Writer(self._file, chunk_size=chunk_bytes, compression=CompressionType.ZSTD)
+        self._writer = Writer(
+            self._file, chunk_size=chunk_bytes, compression=CompressionType.ZSTD, enable_data_crcs=True
+        )
         self._writer.start(profile=r.PROFILE, library=f"planner {info.planner_version}")
         self._lock = threading.Lock()
         self._flush_s = flush_s
