@@ -9,7 +9,7 @@ from collections.abc import Callable, Iterable
 
 from pymavlink import mavutil
 
-from planner.mavlink.protocol import GCS_COMPONENT, Message
+from planner.mavlink.protocol import GCS_COMPONENT, Message, mav
 
 MAX_MESSAGES_PER_POLL = 500
 """Bound on what one poll reads from one link, so one flooded link cannot starve the others."""
@@ -52,21 +52,42 @@ class Link:
 
     def receive(self) -> list[Message]:
         out: list[Message] = []
+        udp = isinstance(self.conn, mavutil.mavudp)
         for _ in range(MAX_MESSAGES_PER_POLL):
             try:
-                msg = self.conn.recv_msg()
+                got = self._datagram() if udp else self.conn.recv_msg()
             except (OSError, ValueError):
                 self.bad += 1
                 continue
-            if msg is None:
+            if got is None:
                 break
-            if msg.get_type() == "BAD_DATA":
-                self.bad += 1
-                continue
-            if self.tap is not None:
-                self.tap("in", self.sysid, bytes(msg.get_msgbuf()), time.time())
-            out.append(msg)
+            for msg in got if isinstance(got, list) else [got]:
+                if msg.get_type() == "BAD_DATA":
+                    self.bad += 1
+                    continue
+                if self.tap is not None:
+                    self.tap("in", self.sysid, bytes(msg.get_msgbuf()), time.time())
+                out.append(msg)
         return out
+
+    def _datagram(self) -> list[Message] | None:
+        """The frames of one UDP datagram. A frame never spans datagrams, so a cut-off tail is dropped:
+        pymavlink's parser is a byte stream, and the tail would swallow the next datagram's frames
+        (fuzzing found a garbage datagram could keep the ground station deaf to a vehicle)."""
+        data = self.conn.recv()
+        if not data:
+            return None
+        if self.conn.first_byte:
+            self.conn.auto_mavlink_version(data)
+        parser = self.conn.mav
+        msgs = parser.parse_buffer(data) or []
+        if parser.buf_len() > 0:
+            self.bad += 1
+            parser.buf, parser.buf_index = bytearray(), 0
+            parser.expected_length = mav.HEADER_LEN_V1 + 2
+        for msg in msgs:
+            self.conn.post_message(msg)
+        return msgs
 
     def fileno(self) -> int | None:
         fd = getattr(self.conn, "fd", None)
