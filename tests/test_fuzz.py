@@ -11,10 +11,12 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import functools
 import math
 import select
 import socket
 import time
+from collections.abc import Callable
 
 import numpy as np
 from hypothesis import HealthCheck, given, settings
@@ -117,6 +119,39 @@ def _send(tx: socket.socket, data: bytes) -> None:
         tx.send(data)
 
 
+def _deliver(tx: socket.socket, sane: bytes, arrived: Callable[[], bool], what: str) -> None:
+    """Resend ``sane`` until ``arrived()`` (which polls the receiving end) sees it, within the deadline."""
+    deadline = time.monotonic() + DEADLINE_S
+    while not arrived():
+        assert time.monotonic() < deadline, f"{what}: the sane message never got through"
+        _send(tx, sane)
+
+
+def _fuzz(
+    tx: socket.socket,
+    rng: np.random.Generator,
+    types: list[int],
+    sysid: int,
+    sane: Callable[[int], bytes],
+    arrived: Callable[[int], bool],
+    between: Callable[[], None] = lambda: None,
+) -> None:
+    """25 batches of 40 fuzzed datagrams; after each, batch k's sane message must get through."""
+    for batch in range(25):
+        for _ in range(40):
+            _send(tx, fuzz_datagram(rng, types, sysid))
+        _deliver(tx, sane(batch), functools.partial(arrived, batch), f"batch {batch}")
+        between()
+
+
+def _track(link: Link, tracker: VehicleTracker) -> VehicleTracker:
+    """One poll of the ground station's link, every message handed to the tracker."""
+    wait_readable([link], 0.05)
+    for msg in link.receive():
+        tracker.handle(msg, time.time())
+    return tracker
+
+
 def test_the_ground_station_parser_and_tracker_survive_fuzzed_frames():
     link = Link("udpin:127.0.0.1:0", 255)
     tx = _sender(link.conn.port.getsockname()[1])
@@ -124,29 +159,18 @@ def test_the_ground_station_parser_and_tracker_survive_fuzzed_frames():
     rng = np.random.default_rng(71)
     vehicle = R.MAVLink(None, srcSystem=1, srcComponent=1)
     try:
-        for batch in range(25):
-            for _ in range(40):
-                _send(tx, fuzz_datagram(rng, GS_TYPES, 1))
-            # a sane heartbeat marks the batch's end: wait until the tracker has it
-            marker = 0xC0DE0000 + batch
-            sane = bytes(R.MAVLink_heartbeat_message(2, 3, 89, marker, 4, 3).pack(vehicle))
-            deadline = time.monotonic() + DEADLINE_S
-            while tracker.custom_mode != marker:
-                assert time.monotonic() < deadline, f"batch {batch}: the sane heartbeat never got through"
-                _send(tx, sane)
-                wait_readable([link], 0.05)
-                for msg in link.receive():
-                    tracker.handle(msg, time.time())
+        # a sane heartbeat with the batch's number as its mode marks each batch's end
+        _fuzz(
+            tx,
+            rng,
+            GS_TYPES,
+            1,
+            lambda k: bytes(R.MAVLink_heartbeat_message(2, 3, 89, 0xC0DE0000 + k, 4, 3).pack(vehicle)),
+            lambda k: _track(link, tracker).custom_mode == 0xC0DE0000 + k,
+        )
         assert link.bad > 0 and tracker.foreign > 0 and tracker.received > 25
         position = R.MAVLink_global_position_int_message(1234, 514545000, -25879000, 20000, 8000, 0, 0, 0, 0)
-        sane = bytes(position.pack(vehicle))
-        deadline = time.monotonic() + DEADLINE_S
-        while tracker.time_s != 1.234:
-            assert time.monotonic() < deadline
-            _send(tx, sane)
-            wait_readable([link], 0.05)
-            for msg in link.receive():
-                tracker.handle(msg, time.time())
+        _deliver(tx, bytes(position.pack(vehicle)), lambda: _track(link, tracker).time_s == 1.234, "position")
         assert (tracker.lat, tracker.lon, tracker.relative_alt) == (51.4545, -2.5879, 8.0)
     finally:
         tx.close()
@@ -172,18 +196,23 @@ def test_sitl_mock_endpoint_and_autopilot_survive_fuzzed_frames_and_keep_flying(
     rng = np.random.default_rng(72)
     gcs = R.MAVLink(None, srcSystem=255, srcComponent=190)
     try:
-        for batch in range(25):
-            for _ in range(40):
-                _send(tx, fuzz_datagram(rng, VEHICLE_TYPES, 255))
-            marker = 0xF00D0000 + batch
-            sane = bytes(R.MAVLink_timesync_message(0, marker).pack(gcs))
-            deadline = time.monotonic() + DEADLINE_S
-            while not any(m.get_type() == "TIMESYNC" and m.ts1 == marker for m in _pump(link, sim, 0.05)):
-                assert time.monotonic() < deadline, f"batch {batch}: the sane message never got through"
-                _send(tx, sane)
-            sim.run(sim.t + 1.0)  # the vehicle flies on between batches
+
+        def flies_on() -> None:  # between batches, and every state finite
+            sim.run(sim.t + 1.0)
             state = ap.state()
             assert all(math.isfinite(v) for v in (state.east, state.north, state.up, state.battery)), state
+
+        _fuzz(
+            tx,
+            rng,
+            VEHICLE_TYPES,
+            255,
+            lambda k: bytes(R.MAVLink_timesync_message(0, 0xF00D0000 + k).pack(gcs)),
+            lambda k: any(
+                m.get_type() == "TIMESYNC" and m.ts1 == 0xF00D0000 + k for m in _pump(link, sim, 0.05)
+            ),
+            flies_on,
+        )
         assert link.stats.bad > 0 and link.stats.received > 25 * 40 // 2
     finally:
         tx.close()
