@@ -8,10 +8,14 @@ import os
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from planner import __version__
 from planner.engine import algorithm_label
 from planner.mission import Mission, MissionError, load_mission
+
+if TYPE_CHECKING:
+    from planner.log.reader import LogContents
 
 
 class _Parser(argparse.ArgumentParser):
@@ -266,19 +270,28 @@ def _run(args: argparse.Namespace, mission: Mission) -> int:
 
 def _replay(args: argparse.Namespace) -> int:
     from planner.log import LogError
-    from planner.log.reader import read_log
+    from planner.log.reader import LogIncomplete, read_log
+    from planner.log.replay import incomplete_message
+
+    if args.at is not None and args.plot is None:
+        raise LogError("--at needs --plot")
+    log = read_log(args.log)
+    try:
+        code = _replay_contents(args, log)
+    except LogError as exc:  # --verify or --plot needing what the damage took: say both in one line
+        if not log.truncated or isinstance(exc, LogIncomplete):
+            raise
+        raise LogIncomplete(f"{incomplete_message(log)}; {str(exc).removeprefix(f'{log.path}: ')}") from None
+    if code == 0 and log.truncated:
+        raise LogIncomplete(incomplete_message(log))
+    return code
+
+
+def _replay_contents(args: argparse.Namespace, log: LogContents) -> int:
     from planner.log.replay import summary, verify
     from planner.log.show import print_log_summary
 
-    log = read_log(args.log)
     data = summary(log)
-    if args.verify and log.truncated and (log.mission_text is None or log.run is None):
-        from planner.log.reader import LogIncomplete
-        from planner.log.replay import incomplete_message
-
-        raise LogIncomplete(
-            f"{incomplete_message(log)}; nothing to verify without the mission and run record"
-        )
     if args.verify:
         check = verify(log)
         data["verify"] = {
@@ -287,8 +300,6 @@ def _replay(args: argparse.Namespace) -> int:
             "divergence": None if check.divergence is None else str(check.divergence),
             "note": check.note,
         }
-    if args.at is not None and args.plot is None:
-        raise LogError("--at needs --plot")
     if args.plot is not None:
         from planner.log.plot import plot_log
 
@@ -311,11 +322,6 @@ def _replay(args: argparse.Namespace) -> int:
         if not args.json:
             print(f"planner replay: diverged at {data['verify']['divergence']}", file=sys.stderr)
         return 1
-    if log.truncated:
-        from planner.log.reader import LogIncomplete
-        from planner.log.replay import incomplete_message
-
-        raise LogIncomplete(incomplete_message(log))
     return 0
 
 

@@ -69,7 +69,9 @@ def test_a_log_cut_at_many_offsets_reports_what_it_still_holds(full, tmp_path, c
     assert held == sorted(held) and held[-1] == len(full_log.generations) and held[0] == 0
 
     code, _, err = _cli(capsys, "replay", str(tmp_path / "cut-8.mcap"), "--verify")
-    assert code == 3 and "nothing to verify" in err and err.count("\n") == 1, err
+    assert code == 3 and "read 0 generations" in err and "cannot replay it" in err and err.count("\n") == 1, (
+        err
+    )
     middle = tmp_path / f"cut-{offsets[len(offsets) // 2]}.mcap"
     code, out, err = _cli(capsys, "replay", str(middle), "--verify", "--json")
     assert code == 3 and err.count("\n") == 1, err
