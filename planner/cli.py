@@ -331,6 +331,9 @@ def _recover(args: argparse.Namespace) -> int:
     done = recover(args.log, args.out)
     kind = "damaged" if done.damaged else "truncated"
     state = f"it was {kind}: {done.problem}" if done.truncated else "it was complete"
+    if done.skipped:
+        lost = sum(end - start for start, end in done.skipped)
+        state += f"; {len(done.skipped)} damaged stretch(es), {lost} bytes, skipped"
     print(
         f"{args.out}: {done.messages} messages ({done.generations} generations) recovered from {args.log} "
         f"({state})"

@@ -94,7 +94,7 @@ def test_every_flipped_byte_is_reported_never_read_as_complete(full, tmp_path, c
     assert damaged >= len(offsets) // 2  # most flips are damage (CRC); some look like a cut (a length)
 
 
-def test_a_damaged_log_recovers_and_exports_what_precedes_the_damage(full, tmp_path, capsys):
+def test_a_damaged_log_recovers_past_the_damage_and_exports_what_precedes_it(full, tmp_path, capsys):
     data = full.read_bytes()
     full_log = read_log(full)
     chunk = data.index(b"\x06", len(data) // 2)  # some byte in the middle: the chunk holding it fails
@@ -107,10 +107,13 @@ def test_a_damaged_log_recovers_and_exports_what_precedes_the_damage(full, tmp_p
 
     out = tmp_path / "recovered.mcap"
     code, text, err = _cli(capsys, "log", "recover", str(log), str(out))
-    assert code == 0 and err == "" and "it was damaged" in text, (text, err)
-    assert f"({len(contents.generations)} generations) recovered" in text, text
+    assert code == 0 and err == "" and "it was damaged" in text and "1 damaged stretch(es)" in text, text
     again = read_log(out)
-    assert not again.truncated and again.generations == contents.generations
+    assert not again.truncated and f"({len(again.generations)} generations) recovered" in text, text
+    # recover goes on past the damaged chunk: more than replay read, and all of it from the real log
+    assert again.generations[: len(contents.generations)] == contents.generations
+    assert len(contents.generations) < len(again.generations) < len(full_log.generations)
+    assert all(g in full_log.generations for g in again.generations)
     assert _cli(capsys, "replay", str(out))[0] == 0
 
     tlog = tmp_path / "out.tlog"

@@ -15,7 +15,7 @@ import json
 import struct
 import zlib
 from collections import Counter
-from collections.abc import Iterator
+from collections.abc import Generator, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -56,8 +56,12 @@ class LogStream:
     whether (and where) it ended early, ``damaged`` whether that was corruption inside the file rather
     than its end, and ``indexed`` whether it has a usable summary section."""
 
-    def __init__(self, path: str | Path) -> None:
+    def __init__(self, path: str | Path, resync: bool = False) -> None:
         self.path = Path(path)
+        self.resync = resync
+        """After damage, go on at the next chunk that passes its CRC (``log recover``) instead of stopping."""
+        self.skipped: list[tuple[int, int]] = []
+        """Byte ranges passed over to resynchronise (only with ``resync``)."""
         try:
             with self.path.open("rb") as f:
                 magic = f.read(len(MAGIC))
@@ -83,48 +87,58 @@ class LogStream:
 
     def __iter__(self) -> Iterator[McapRecord]:
         with self.path.open("rb") as f:
-            # no record is larger than the file: a damaged length field must not allocate gigabytes
-            reader = StreamReader(f, validate_crcs=True, record_size_limit=self.size)
-            records = reader.records
-            good = len(MAGIC)
-            while True:
-                try:
-                    record = next(records)
-                except StopIteration:
-                    break
-                except Exception as exc:  # EndOfFile, a bad chunk, a CRC mismatch, an unknown record ...
-                    cut = isinstance(exc, EndOfFile | RecordLengthLimitExceeded) or self._runs_past_end(
-                        f, good
+            start: int | None = 0
+            while start is not None:
+                start = yield from self._records(f, start)
+
+    def _records(self, f: Any, start: int) -> Generator[McapRecord, None, int | None]:
+        """Records from ``start`` (0: the file's magic) to the end, the footer or the first damage;
+        returns where to go on after damage when ``resync`` is set and a good chunk follows."""
+        f.seek(start)
+        # no record is larger than the file: a damaged length field must not allocate gigabytes
+        reader = StreamReader(f, skip_magic=start > 0, validate_crcs=True, record_size_limit=self.size)
+        records = reader.records
+        good = start or len(MAGIC)
+        while True:
+            try:
+                record = next(records)
+            except StopIteration:
+                break
+            except Exception as exc:  # EndOfFile, a bad chunk, a CRC mismatch, an unknown record ...
+                cut = isinstance(exc, EndOfFile | RecordLengthLimitExceeded) or self._runs_past_end(f, good)
+                reason = _ENDED if good == self.size else _CUT if cut else _damage(exc)
+                self.fail(reason, damaged=not cut, at=good)
+                after = _next_good_chunk(f, good + 1, self.size) if self.resync and not cut else None
+                if after is not None:
+                    self.skipped.append((good, after))
+                return after
+            good = f.tell()
+            if isinstance(record, DataEnd):
+                self.data_end = True
+            elif isinstance(record, Footer):
+                self.indexed = record.summary_start != 0
+                if self.indexed and not _summary_crc_ok(f, record, good):
+                    self.damaged, self.indexed = True, False
+                    self.problem = (
+                        "the summary section fails its CRC check (every record was read front to back)"
                     )
-                    reason = _ENDED if good == self.size else _CUT if cut else _damage(exc)
-                    self.fail(reason, damaged=not cut, at=good)
-                    return
-                good = f.tell()
-                if isinstance(record, DataEnd):
-                    self.data_end = True
-                elif isinstance(record, Footer):
-                    self.indexed = record.summary_start != 0
-                    if self.indexed and not _summary_crc_ok(f, record, good):
-                        self.damaged, self.indexed = True, False
-                        self.problem = (
-                            "the summary section fails its CRC check (every record was read front to back)"
-                        )
-                    f.seek(good)
-                    tail = f.read()
-                    if tail != MAGIC:
-                        cut = len(tail) < len(MAGIC) and MAGIC.startswith(tail)
-                        self.truncated, self.indexed = cut, False
-                        self.damaged = self.damaged or not cut
-                        what = "is cut short" if cut else "is damaged"
-                        self.problem = f"the closing magic after the footer {what} (every record was read)"
-                    return
-                if self.data_end:
-                    continue  # the summary section repeats schemas and channels: not data
-                if isinstance(record, Schema):
-                    self.schemas[record.id] = record
-                elif isinstance(record, Channel):
-                    self.channels[record.id] = record
-                yield record
+                f.seek(good)
+                tail = f.read()
+                if tail != MAGIC:
+                    cut = len(tail) < len(MAGIC) and MAGIC.startswith(tail)
+                    self.truncated, self.indexed = cut, False
+                    self.damaged = self.damaged or not cut
+                    what = "is cut short" if cut else "is damaged"
+                    self.problem = f"the closing magic after the footer {what} (every record was read)"
+                return None
+            if self.data_end:
+                continue  # the summary section repeats schemas and channels: not data
+            if isinstance(record, Schema):
+                self.schemas[record.id] = record
+            elif isinstance(record, Channel):
+                self.channels[record.id] = record
+            yield record
+        return None
 
     def _runs_past_end(self, f: Any, at: int) -> bool:
         f.seek(at)
@@ -137,6 +151,26 @@ class LogStream:
         self.damaged = self.damaged or damaged
         where = "" if at is None else f"readable up to byte {at} of {self.size}: "
         self.problem = f"{where}{reason}"
+
+
+def _next_good_chunk(f: Any, at: int, size: int) -> int | None:
+    """The offset of the next chunk record after ``at`` whose length fits and whose CRC holds."""
+    f.seek(at)
+    rest = f.read()
+    i = rest.find(b"\x06")
+    while i >= 0:
+        head = rest[i + 1 : i + 9]
+        if len(head) == 8 and i + 9 + struct.unpack("<Q", head)[0] <= len(rest):
+            try:
+                length = struct.unpack("<Q", head)[0]
+                chunk = Chunk.read(ReadDataStream(io.BytesIO(rest[i + 9 : i + 9 + length])))
+                if chunk.uncompressed_crc:  # without a CRC a match could be chance
+                    _chunk_bytes(chunk)
+                    return at + i
+            except Exception:  # not a chunk after all: keep looking
+                pass
+        i = rest.find(b"\x06", i + 1)
+    return None
 
 
 _ENDED = "the file ends there, before its summary section (the writer never finished)"

@@ -1,7 +1,8 @@
 """``planner log recover``: a complete, indexed copy of a log whose writer never finished.
 
 Every record the truncated file still holds is copied in order into a new file written by the
-``mcap`` library's ``Writer``, which adds the chunk and message indexes and the summary.
+``mcap`` library's ``Writer``, which adds the chunk and message indexes and the summary. Past a
+damaged stretch (a chunk failing its CRC) the copy goes on at the next chunk that passes its CRC.
 """
 
 from __future__ import annotations
@@ -24,12 +25,14 @@ class Recovered:
     problem: str
     generations: int = 0
     damaged: bool = False
+    skipped: tuple[tuple[int, int], ...] = ()
+    """Damaged byte ranges passed over, as (start, end) offsets in the source."""
 
 
 def recover(source: str | Path, target: str | Path) -> Recovered:
     """Copy what ``source`` holds into ``target`` with a summary; the source is never changed."""
     source, target = Path(source), Path(target)
-    stream = LogStream(source)
+    stream = LogStream(source, resync=True)
     if target.resolve() == source.resolve():
         raise LogError(f"{target}: the recovered copy must not overwrite the log it is made from")
     schema_ids: dict[int, int] = {}
@@ -75,4 +78,11 @@ def recover(source: str | Path, target: str | Path) -> Recovered:
                 writer.add_metadata(record.name, record.metadata)
         writer.finish()
     problem = stream.problem or ("" if stream.indexed else "no summary section (the writer never finished)")
-    return Recovered(messages, stream.truncated or not stream.indexed, problem, generations, stream.damaged)
+    return Recovered(
+        messages,
+        stream.truncated or not stream.indexed,
+        problem,
+        generations,
+        stream.damaged,
+        tuple(stream.skipped),
+    )
