@@ -125,3 +125,12 @@ def test_the_logged_mission_is_read_with_the_same_checks():
 
     with pytest.raises(MissionError, match=r"^log.mcap:mission.toml: swarm.speed: nan is not allowed"):
         parse_mission_text((BROKEN / "speed-nan.toml").read_text(encoding="utf-8"), "log.mcap:mission.toml")
+
+
+def test_devices_and_huge_files_are_refused_before_reading(tmp_path):
+    with pytest.raises(MissionError, match=r"^/dev/zero: not a regular file"):
+        load_mission("/dev/zero")  # read_bytes() would never end
+    big = tmp_path / "big.toml"
+    big.write_bytes(b"# " + b"x" * (2 << 20) + b"\n")
+    with pytest.raises(MissionError, match=r"big\.toml: \d+ bytes is too large for a mission file"):
+        load_mission(big)

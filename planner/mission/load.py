@@ -25,9 +25,11 @@ from planner.mission.schema import Mission
 _ADAPTER = pydantic.TypeAdapter(Mission)
 
 NUMBER_LIMIT = 1e12
-_LIMIT_TEXT = "numbers must be finite and at most 1e12 in size"
 """No mission value (metres, seconds, hours, counts, sensor units) comes near this; past it a number
 is a typo or an attack, and floats lose the precision the engines need."""
+_LIMIT_TEXT = "numbers must be finite and at most 1e12 in size"
+MAX_BYTES = 1 << 20
+"""The shipped missions are a few kilobytes; a larger file is not a hand-written mission."""
 MAX_DEPTH = 16
 """The schema nests four levels deep; a document nested far deeper is not a mission."""
 _UNWRAP_OPTIONAL = (typing.Union, types.UnionType)
@@ -176,11 +178,16 @@ def _decode(raw: bytes, path: Path) -> str:
 def load_mission(path: str | Path) -> Mission:
     path = Path(path)
     try:
+        if path.is_dir():
+            raise MissionError(f"{path}: is a directory, not a mission file")
+        if path.exists() and not path.is_file():  # a device or a pipe could be read forever
+            raise MissionError(f"{path}: not a regular file (a mission file is a TOML text file)")
+        if path.exists() and path.stat().st_size > MAX_BYTES:
+            size = path.stat().st_size
+            raise MissionError(f"{path}: {size} bytes is too large for a mission file (at most {MAX_BYTES})")
         raw = path.read_bytes()
     except FileNotFoundError:
         raise MissionError(f"{path}: no such mission file") from None
-    except IsADirectoryError:
-        raise MissionError(f"{path}: is a directory, not a mission file") from None
     except OSError as exc:
         raise MissionError(f"{path}: cannot read mission file ({exc.strerror or exc})") from None
     return parse_mission_text(_decode(raw, path), str(path))
