@@ -15,6 +15,7 @@ from planner.engine import algorithm_label
 from planner.mission import Mission, MissionError, load_mission
 
 if TYPE_CHECKING:
+    from planner.log.reader import LogContents
     from planner.mavlink.signing import SigningKey
 
 
@@ -230,6 +231,14 @@ def _run(args: argparse.Namespace, mission: Mission) -> int:
             file=sys.stderr,
         )
         return 2
+    if mission.vehicles is None and mission.swarm.robots >= mission.ground_station.sysid:
+        print(
+            f"planner run: error: {args.mission}: swarm.robots {mission.swarm.robots}: mock vehicles take "
+            f"system ids 1 to {mission.swarm.robots}, which must stay below ground_station.sysid "
+            f"{mission.ground_station.sysid} (MAVLink allows 1 to 255)",
+            file=sys.stderr,
+        )
+        return 2
     ok, key = _signing_key(args, mission)
     if not ok:
         return 2
@@ -290,11 +299,27 @@ def _run(args: argparse.Namespace, mission: Mission) -> int:
 
 def _replay(args: argparse.Namespace) -> int:
     from planner.log import LogError
-    from planner.log.reader import read_log
+    from planner.log.reader import LogIncomplete, read_log
+    from planner.log.replay import incomplete_message
+
+    if args.at is not None and args.plot is None:
+        raise LogError("--at needs --plot")
+    log = read_log(args.log)
+    try:
+        code = _replay_contents(args, log)
+    except LogError as exc:  # --verify or --plot needing what the damage took: say both in one line
+        if not log.truncated or isinstance(exc, LogIncomplete):
+            raise
+        raise LogIncomplete(f"{incomplete_message(log)}; {str(exc).removeprefix(f'{log.path}: ')}") from None
+    if code == 0 and log.truncated:
+        raise LogIncomplete(incomplete_message(log))
+    return code
+
+
+def _replay_contents(args: argparse.Namespace, log: LogContents) -> int:
     from planner.log.replay import summary, verify
     from planner.log.show import print_log_summary
 
-    log = read_log(args.log)
     data = summary(log)
     if args.verify:
         check = verify(log)
@@ -304,8 +329,6 @@ def _replay(args: argparse.Namespace) -> int:
             "divergence": None if check.divergence is None else str(check.divergence),
             "note": check.note,
         }
-    if args.at is not None and args.plot is None:
-        raise LogError("--at needs --plot")
     if args.plot is not None:
         from planner.log.plot import plot_log
 
@@ -335,8 +358,15 @@ def _recover(args: argparse.Namespace) -> int:
     from planner.log.recover import recover
 
     done = recover(args.log, args.out)
-    state = f"it was truncated: {done.problem}" if done.truncated else "it was complete"
-    print(f"{args.out}: {done.messages} messages recovered from {args.log} ({state})")
+    kind = "damaged" if done.damaged else "truncated"
+    state = f"it was {kind}: {done.problem}" if done.truncated else "it was complete"
+    if done.skipped:
+        lost = sum(end - start for start, end in done.skipped)
+        state += f"; {len(done.skipped)} damaged stretch(es), {lost} bytes, skipped"
+    print(
+        f"{args.out}: {done.messages} messages ({done.generations} generations) recovered from {args.log} "
+        f"({state})"
+    )
     return 0
 
 
@@ -352,9 +382,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if not getattr(args, "needs_mission", True):
         from planner.log import LogError
+        from planner.log.reader import LogIncomplete
 
         try:
             return args.handler(args)
+        except LogIncomplete as exc:  # the command did what it could: the output says what was read
+            print(f"planner {args.command}: error: {exc}", file=sys.stderr)
+            return 3
         except LogError as exc:
             print(f"planner {args.command}: error: {exc}", file=sys.stderr)
             return 2

@@ -7,7 +7,6 @@ vehicle order; ``trial_streams(seed, 0)``) and flies it through ``run_mission`` 
 
 from __future__ import annotations
 
-import tomllib
 from collections import Counter
 from dataclasses import dataclass
 from typing import Any
@@ -20,7 +19,7 @@ from planner.log.reader import LogContents
 from planner.log.writer import LogError
 from planner.loop import run_mission
 from planner.mission import Mission, MissionError
-from planner.mission.load import parse_mission
+from planner.mission.load import parse_mission_text
 
 
 def logged_mission(log: LogContents) -> Mission:
@@ -28,8 +27,8 @@ def logged_mission(log: LogContents) -> Mission:
     if log.mission_text is None or log.run is None:
         raise LogError(f"{log.path}: the log holds no mission file or run record: cannot replay it")
     try:
-        return parse_mission(tomllib.loads(log.mission_text), f"{log.path}:{r.MISSION_ATTACHMENT}")
-    except (tomllib.TOMLDecodeError, MissionError) as exc:
+        return parse_mission_text(log.mission_text, f"{log.path}:{r.MISSION_ATTACHMENT}")
+    except MissionError as exc:
         raise LogError(f"{log.path}: the logged mission file does not load ({exc})") from None
 
 
@@ -57,6 +56,7 @@ def summary(log: LogContents) -> dict[str, Any]:
         "log": str(log.path),
         "complete": not log.truncated,
         "truncated": log.truncated,
+        "damaged": log.damaged,
         "problem": log.problem,
         "planner": log.library,
         "site": site,
@@ -74,6 +74,20 @@ def summary(log: LogContents) -> dict[str, Any]:
         "messages": log.message_count,
         "message_counts": dict(sorted(per_type.items())),
     }
+
+
+def incomplete_message(log: LogContents) -> str:
+    """One line for a truncated or damaged log: what is wrong and what could still be read."""
+    frames = {"in": 0, "out": 0}
+    for c in log.channels:
+        framed = r.parse_frame_topic(c.topic)
+        if framed is not None:
+            frames[framed[1]] += c.messages
+    return (
+        f"{log.path}: {'damaged' if log.damaged else 'incomplete'} log: {log.problem}; read "
+        f"{len(log.generations)} generations, {frames['in']} frames received and {frames['out']} sent "
+        "before it (planner log recover writes an indexed copy of what is readable)"
+    )
 
 
 @dataclass(frozen=True)
