@@ -76,7 +76,9 @@ def build_trial(mission: Mission, seed: int, trial: int) -> tuple[ClassicalCSA, 
         range(1, mission.swarm.robots + 1),
         engine_rng,
     )
-    fleet = SimFleet(plume, sim.sensor, mission.swarm.speed, world_rng)
+    fleet = SimFleet(
+        plume, sim.sensor, mission.swarm.speed, world_rng, flight=mission.flight, navigation=sim.navigation
+    )
     return engine, fleet, plume
 
 

@@ -1,43 +1,81 @@
-"""The ideal in-process fleet: straight flights at one speed, sampling the world model directly.
+"""The in-process fleet: straight flights at one speed, sampling the world model directly.
 
 This is what makes the paper's 100-trial experiments cheap; it shares the mission loop with
-the MAVLink and replay fleets.
+the MAVLink and replay fleets. In the paper's ideal world (steady plume, memoryless sensor,
+perfect positions) a flight is one evaluation at the target. Otherwise it is time-stepped: every
+robot flies its straight line and samples at the ground station's gas rate, all robots at once.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import NDArray
 
 from planner.engine.cuckoo import Targets
 from planner.engine.geometry import FloatArray
-from planner.fleets.base import FlightReport
+from planner.fleets.base import FlightReport, PathSamples
+from planner.fleets.nest import nest_reading
+from planner.mission.schema import Flight
+from planner.world.field import GasField
+from planner.world.navigation import NavigationModel, arrival_points, gps_start, gps_step
 from planner.world.plume import Plume
-from planner.world.sensor import SensorModel
+from planner.world.sensor import SensorModel, SensorState
+
+NDArrayInt = NDArray[np.int_]
+
+SAMPLE_RATE_HZ = 4.0
+"""Gas samples per second of the time-stepped flights (the mock's and ArduPilot scripts' GAS rate)."""
 
 
 class SimFleet:
-    """Robots that arrive exactly at their targets; a flight takes distance / speed seconds.
+    """Robots flying straight at ``speed``; before the first flight they have no position.
 
-    Before the first flight the robots have no position: the first (deployment) flight places
-    them where they are asked, in zero time, as the paper's initial distribution does, unless
-    a ``launch`` point is given, from which they fly out.
+    The first (deployment) flight places them where they are asked, in zero flight time, as the
+    paper's initial distribution does, unless a ``launch`` point is given, from which they fly out.
+
+    Ideal world (``time_stepped`` False): a robot arrives exactly on its target, reads there once,
+    and a flight takes distance / speed seconds. Time-stepped: the robot stops where the navigation
+    model puts it, samples every 1 / ``sample_rate_hz`` s on the way and on station, stays
+    ``flight.dwell_s`` and at least ``flight.samples_per_nest`` samples on station, and reports the
+    ``flight.nest_reading`` of its last ``samples_per_nest`` samples at the position its GPS gives;
+    the generation lasts until the slowest robot is done. ``time_stepped=None`` chooses by the world.
     """
 
     def __init__(
         self,
-        plume: Plume,
+        field: GasField,
         sensor: SensorModel,
         speed: float,
         rng: np.random.Generator,
         launch: FloatArray | None = None,
+        flight: Flight | None = None,
+        navigation: NavigationModel | None = None,
+        time_stepped: bool | None = None,
+        sample_rate_hz: float = SAMPLE_RATE_HZ,
     ) -> None:
-        self.plume = plume
+        self.field = field
         self.sensor = sensor
         self.speed = speed
         self.rng = rng
         self.launch = None if launch is None else np.asarray(launch, dtype=float)
+        self.flight = flight or Flight()
+        self.navigation = navigation or NavigationModel()
+        if time_stepped is None:
+            time_stepped = not isinstance(field, Plume) or sensor.stateful or not self.navigation.ideal
+        self.time_stepped = time_stepped
+        self.dt = 1.0 / sample_rate_hz
+        self.time_s = 0.0
+        """Simulated seconds since the first flight began (the field's clock)."""
         self._ids: tuple[int, ...] = ()
         self._positions = np.empty((0, 2))
+        self._slots: dict[int, int] = {}
+        """Row of each robot in the per-robot world state below."""
+        self._sensor_state = SensorState(np.empty(0), np.empty(0))
+        self._gps_error = np.empty((0, 2))
+
+    @property
+    def plume(self) -> GasField:
+        return self.field
 
     @property
     def positions(self) -> dict[int, FloatArray]:
@@ -51,13 +89,103 @@ class SimFleet:
         return np.array([known.get(rid, fallback[k]) for k, rid in enumerate(ids)]).reshape(-1, 2)
 
     def fly_to(self, targets: Targets) -> FlightReport:
+        if self.time_stepped:
+            return self._fly_stepped(targets)
         goal = np.asarray(targets.positions, dtype=float)
         origin = self._origins(targets.robot_ids, goal)
         distances = np.sqrt(((goal - origin) ** 2).sum(axis=1))
         self._ids, self._positions = targets.robot_ids, goal
-        readings = self.sensor.read(self.plume(goal), self.rng)
+        readings = self.sensor.read(self.field.concentration(goal, self.time_s), self.rng)
         elapsed = float(distances.max(initial=0.0)) / self.speed
         return FlightReport(targets.robot_ids, goal, readings, distances, elapsed)
+
+    # -- the time-stepped world -------------------------------------------------------------------
+
+    def _rows(self, ids: tuple[int, ...], origin: FloatArray) -> NDArrayInt:
+        """Rows of the world state for ``ids``, starting the sensors and GPS of robots seen first."""
+        new = [rid for rid in ids if rid not in self._slots]
+        if new:
+            where = np.array([ids.index(rid) for rid in new])
+            c = self.field.concentration(origin[where], self.time_s)
+            start = self.sensor.start(c, self.rng)
+            self._sensor_state = SensorState(
+                np.concatenate([self._sensor_state.level, start.level]),
+                np.concatenate([self._sensor_state.drift, start.drift]),
+            )
+            errors = gps_start(self.navigation, len(new), self.rng)
+            self._gps_error = np.concatenate([self._gps_error, errors])
+            for rid in new:
+                self._slots[rid] = len(self._slots)
+        return np.array([self._slots[rid] for rid in ids], dtype=int)
+
+    def _schedule(self, travel_s: FloatArray) -> tuple[int, NDArrayInt]:
+        """Ticks in the generation and each robot's last tick on station (both counted from 1)."""
+        eps = 1e-9
+        dt, flight = self.dt, self.flight
+        first = np.maximum(1, np.ceil(travel_s / dt - eps)).astype(int)
+        dwell_end = np.ceil((travel_s + flight.dwell_s) / dt - eps).astype(int)
+        done = np.maximum(first + flight.samples_per_nest - 1, dwell_end)
+        return int(done.max(initial=0)), done
+
+    def _fly_stepped(self, targets: Targets) -> FlightReport:
+        ids = targets.robot_ids
+        goal = np.asarray(targets.positions, dtype=float).reshape(-1, 2)
+        stop = arrival_points(self.navigation, goal, self.flight.arrival_tolerance, self.rng)
+        origin = self._origins(ids, stop)
+        rows = self._rows(ids, origin)
+        distances = np.sqrt(((stop - origin) ** 2).sum(axis=1))
+        travel = distances / self.speed
+        ticks, done = self._schedule(travel)
+        times = self.dt * np.arange(1, ticks + 1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            frac = np.where(travel > 0, times[:, None] / travel[None, :], 1.0)
+        frac = frac[..., None]
+        true = np.where(frac >= 1.0, stop[None], origin[None] + (stop - origin)[None] * frac)
+
+        gas = self._concentrations(true, times)
+        readings, errors = self._sense(rows, gas)
+        reported = true + errors
+
+        robots = np.arange(len(ids))
+        last = self.flight.samples_per_nest
+        window = done[:, None] - 1 - np.arange(last)[None, :]  # (N, last) tick indices, 0-based
+        nest = nest_reading(readings[window, robots[:, None]], self.flight.nest_reading)
+        positions = reported[done - 1, robots]
+        path = (
+            PathSamples(tuple(ids) * ticks, reported.reshape(-1, 2), readings.reshape(-1)) if ticks else None
+        )
+        self._ids, self._positions = ids, stop
+        elapsed = ticks * self.dt
+        self.time_s += elapsed
+        return FlightReport(ids, positions, nest, distances, elapsed, path=path)
+
+    def _concentrations(self, points: FloatArray, times: FloatArray) -> FloatArray:
+        """True concentration at (K, N, 2) points; a steady plume answers all ticks in one call."""
+        if isinstance(self.field, Plume):
+            return self.field.concentration(points, self.time_s)
+        at = self.time_s + times
+        return np.stack([self.field.concentration(p, t) for p, t in zip(points, at, strict=True)])
+
+    def _sense(self, rows: NDArrayInt, gas: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """(K, N) sensor outputs and (K, N, 2) GPS errors, stepping only the models that have state."""
+        ticks = gas.shape[0]
+        if self.sensor.stateful:
+            state = SensorState(self._sensor_state.level[rows], self._sensor_state.drift[rows])
+            readings = np.empty_like(gas)
+            for k in range(ticks):
+                state, readings[k] = self.sensor.step(state, gas[k], self.dt, self.rng)
+            self._sensor_state.level[rows] = state.level
+            self._sensor_state.drift[rows] = state.drift
+        else:
+            readings = self.sensor.read(gas, self.rng)
+        errors = np.zeros((*gas.shape, 2))
+        if self.navigation.gps_error_m > 0:
+            error = self._gps_error[rows]
+            for k in range(ticks):
+                error = gps_step(self.navigation, error, self.dt, self.rng)
+                errors[k] = error
+            self._gps_error[rows] = error
+        return readings, errors
 
     def close(self) -> None:
         self._ids, self._positions = (), np.empty((0, 2))

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Annotated, ClassVar
+from typing import Annotated, ClassVar, Literal
 
 from annotated_types import Ge, Gt, Le, Len
 
@@ -11,10 +11,14 @@ from planner.engine.config import SearchConfig
 from planner.engine.geometry import Rect
 from planner.mission.geo import CMAC, GeoPoint
 from planner.mission.links import endpoint_key, expand_template
+from planner.world.navigation import NavigationModel
 from planner.world.plume import PlumeModel, Source
 from planner.world.sensor import SensorModel
 
 FORBID: dict = {"extra": "forbid"}
+
+NestReading = Literal["mean", "max", "p90"]
+"""How a vehicle's last gas samples on station become its nest's reading (planner/fleets/nest.py)."""
 
 
 @dataclass(frozen=True)
@@ -73,7 +77,10 @@ class Flight:
     dwell_s: Annotated[float, Ge(0)] = 1.0
     """Time on station after arrival while gas samples are collected, simulated seconds."""
     samples_per_nest: Annotated[int, Ge(1)] = 3
-    """Gas samples averaged into one reading (taken during the dwell)."""
+    """Gas samples aggregated into one reading (the last ones taken on station)."""
+    nest_reading: NestReading = "mean"
+    """How those samples become the nest's reading: their mean, maximum or 90th percentile
+    (planner/fleets/nest.py; docs/results.md "Field realism" for the choice)."""
     gas_message: Annotated[str, Len(1, 10)] = "GAS"
     """NAMED_VALUE_FLOAT name of the gas reading."""
 
@@ -141,6 +148,8 @@ class Simulation:
     sources: Annotated[tuple[Source, ...], Len(1, 1000)]
     plume: PlumeModel = PlumeModel()
     sensor: SensorModel = SensorModel()
+    navigation: NavigationModel = NavigationModel()
+    """GPS error and imperfect arrival of the simulated vehicles (default: perfect)."""
     speedup: Annotated[float, Gt(0), Le(10000)] = 50.0
     """Simulated seconds per wall-clock second for the mock vehicles."""
 
