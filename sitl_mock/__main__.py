@@ -53,7 +53,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--gas-name", default="GAS", help="NAMED_VALUE_FLOAT name (default GAS)")
     p.add_argument("--gas-rate", type=float, default=4.0, help="gas readings per simulated s (default 4)")
     p.add_argument("--gas-lag", type=float, default=0.0, help="sensor time constant, simulated s (default 0)")
-    p.add_argument("--gps-noise", type=float, default=0.0, help="GPS position noise, m (default 0)")
+    p.add_argument(
+        "--gps-noise", type=float, default=None, help="GPS error, m (default: the mission's navigation)"
+    )
     p.add_argument("--home-spacing", type=float, default=3.0, help="metres between homes (default 3)")
     p.add_argument("--drop-in", type=float, default=0.0, help="fraction of incoming messages lost (fault)")
     p.add_argument("--drop-out", type=float, default=0.0, help="fraction of outgoing messages lost (fault)")
@@ -73,7 +75,7 @@ def main(argv: list[str] | None = None) -> int:
         autopilot = AutopilotConfig(
             boot_s=min(1.0, args.position_delay),
             position_estimate_s=args.position_delay,
-            copter=CopterConfig(gps_noise_m=args.gps_noise),
+            copter=CopterConfig(gps_noise_m=args.gps_noise or 0.0),
         )
         config = FleetConfig(
             speedup=speedup, max_wall_rate_hz=args.max_rate, seed=args.seed, autopilot=autopilot

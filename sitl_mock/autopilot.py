@@ -859,7 +859,7 @@ class Autopilot:
     def _reported_position(self) -> tuple[float, float, float]:
         """Position as the GPS/EKF reports it: the true one plus the GPS noise (if any)."""
         c = self.copter
-        ne, nn, nu = c.gps_offset(self.rng)
+        ne, nn, nu = c.gps_offset(self.rng, self.time_s)
         return c.pos[0] + ne, c.pos[1] + nn, c.pos[2] + nu
 
     def _global_position_int(self) -> Message:

@@ -12,6 +12,8 @@ from enum import Enum
 
 import numpy as np
 
+from planner.world.noise import ou_start, ou_step
+
 GRAVITY = 9.80665
 
 
@@ -43,7 +45,10 @@ class CopterConfig:
     battery_full_v: float = 12.6
     battery_empty_v: float = 10.5
     gps_noise_m: float = 0.0
-    """Standard deviation of the white noise on reported horizontal positions, m (vertical 1.5x)."""
+    """Standard deviation of the GPS error on each reported horizontal axis, m (vertical 1.5x)."""
+    gps_correlation_s: float = 60.0
+    """Correlation time of the GPS error, s: the error is the simulation's bounded random walk
+    (planner/world/noise.py, as [simulation.navigation] in the in-process simulation)."""
 
     def __post_init__(self) -> None:
         for name in (
@@ -61,6 +66,8 @@ class CopterConfig:
                 raise ValueError(f"CopterConfig.{name} must be above 0, got {getattr(self, name)}")
         if self.gps_noise_m < 0:
             raise ValueError(f"CopterConfig.gps_noise_m must be at least 0, got {self.gps_noise_m}")
+        if not self.gps_correlation_s > 0:
+            raise ValueError(f"CopterConfig.gps_correlation_s must be above 0, got {self.gps_correlation_s}")
 
 
 class Goal(Enum):
@@ -87,6 +94,8 @@ class Copter:
         "config",
         "cruise_steps",
         "goal",
+        "gps_error",
+        "gps_time",
         "land_alt_low",
         "land_speed",
         "landed",
@@ -118,6 +127,9 @@ class Copter:
         self.touchdowns = 0
         self.cruise_steps = 0
         """Steps left in a steady straight cruise, integrated by ``cruise`` without the controller."""
+        self.gps_error: np.ndarray | None = None
+        """GPS error now, unit standard deviation per axis (east, north, up); None before a fix."""
+        self.gps_time = 0.0
 
     # --- goals -------------------------------------------------------------------------------
     def goto(self, east: float, north: float, up: float) -> None:
@@ -306,10 +318,20 @@ class Copter:
         hover = cfg.battery_capacity_mah / 1000.0 / (cfg.battery_endurance_s / 3600.0)
         return hover if not self.landed else hover * cfg.battery_ground_fraction
 
-    def gps_offset(self, rng: np.random.Generator | None) -> tuple[float, float, float]:
-        """Error added to a reported position; zero (and no draw) when GPS noise is off."""
-        sigma = self.config.gps_noise_m
+    def gps_offset(self, rng: np.random.Generator | None, now_s: float = 0.0) -> tuple[float, float, float]:
+        """Error added to a position reported at ``now_s``; zero (and no draw) when GPS noise is off.
+
+        The error wanders as an Ornstein-Uhlenbeck process stepped exactly from the previous report,
+        so reports at the same time agree and the statistics do not depend on the report rate.
+        """
+        cfg = self.config
+        sigma = cfg.gps_noise_m
         if sigma <= 0 or rng is None:
             return 0.0, 0.0, 0.0
-        e, n, u = rng.normal(0.0, sigma, 3)
-        return float(e), float(n), float(u) * 1.5
+        if self.gps_error is None:
+            self.gps_error = ou_start((3,), 1.0, rng)
+        elif now_s > self.gps_time:
+            self.gps_error = ou_step(self.gps_error, now_s - self.gps_time, 1.0, cfg.gps_correlation_s, rng)
+        self.gps_time = max(self.gps_time, now_s)
+        e, n, u = self.gps_error
+        return float(e) * sigma, float(n) * sigma, float(u) * sigma * 1.5

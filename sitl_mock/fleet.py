@@ -19,6 +19,8 @@ import numpy as np
 from planner.mission import Mission
 from planner.mission.geo import GeoPoint, to_geodetic
 from planner.mission.links import expand_template
+from planner.world.field import GasField
+from planner.world.navigation import NavigationModel
 from planner.world.plume import Plume
 from planner.world.sensor import SensorModel
 from sitl_mock.autopilot import Autopilot, AutopilotConfig, VehicleState
@@ -101,7 +103,7 @@ class Fleet:
         self,
         specs: list[VehicleSpec],
         config: FleetConfig,
-        plume: Plume | None = None,
+        plume: GasField | None = None,
         sensor_model: SensorModel | None = None,
     ) -> None:
         if not specs:
@@ -289,9 +291,12 @@ def fleet_from_mission(
     sysid_base: int = 1,
     home_spacing: float = 3.0,
     gas: GasConfig | None = None,
-    gps_noise_m: float = 0.0,
+    gps_noise_m: float | None = None,
 ) -> Fleet:
-    """Vehicles ``sysid_base..`` with homes spread around the launch point (or the area centre)."""
+    """Vehicles ``sysid_base..`` with homes spread around the launch point (or the area centre).
+
+    The gas sensor and GPS error are the mission's [simulation] sensor and navigation models;
+    ``gps_noise_m`` overrides the GPS error's standard deviation."""
     if count < 1:
         raise ValueError(f"count must be at least 1, got {count}")
     if not home_spacing > 0:
@@ -306,8 +311,14 @@ def fleet_from_mission(
         lat, lon, alt = (float(v) for v in to_geodetic(mission.site.origin, e, n, 0.0))
         link = LinkSpec.parse(expand_template(connect, i))
         specs.append(VehicleSpec(sysid_base + i, link, GeoPoint(lat, lon, alt), (e, n)))
-    copter = replace(config.autopilot.copter, max_speed=mission.swarm.speed, gps_noise_m=gps_noise_m)
-    ap = replace(config.autopilot, copter=copter, gas=gas or config.autopilot.gas)
     sim = mission.simulation
+    nav = sim.navigation if sim is not None else NavigationModel()
+    copter = replace(
+        config.autopilot.copter,
+        max_speed=mission.swarm.speed,
+        gps_noise_m=nav.gps_error_m if gps_noise_m is None else gps_noise_m,
+        gps_correlation_s=nav.gps_correlation_s,
+    )
+    ap = replace(config.autopilot, copter=copter, gas=gas or config.autopilot.gas)
     plume = Plume(sim.sources, sim.plume) if sim is not None else None
     return Fleet(specs, replace(config, autopilot=ap), plume, sim.sensor if sim is not None else None)

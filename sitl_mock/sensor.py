@@ -1,28 +1,36 @@
-"""The mock's gas sensor: the mission's plume at the true position, a sensor model, an optional lag,
-and the one adapter that turns a reading into a MAVLink message."""
+"""The mock's gas sensor: the mission's gas field at the true position and time through the shared
+sensor model (planner/world/sensor.py), and the one adapter that turns a reading into a MAVLink message."""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Protocol
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from planner.world.plume import Plume
-from planner.world.sensor import SensorModel
+from planner.world.field import GasField
+from planner.world.sensor import SensorModel, SensorState
+
+
+@lru_cache(maxsize=64)
+def lag_model(tau: float) -> SensorModel:
+    """A plain first-order lag with one time constant: the shared MOX step with a linear response."""
+    return SensorModel(kind="mox", rise_s=tau, decay_s=tau, response_exponent=1.0, calibrated=False)
 
 
 def first_order_lag(previous: float, target: float, dt: float, tau: float) -> float:
-    """Exact step of y' = (c - y) / tau over ``dt`` with c held constant (zero-order hold).
+    """Exact step of y' = (c - y) / tau over ``dt`` with c held constant (zero-order hold), y, c >= 0.
 
     MOX sensors respond like this; tau <= 0 means no lag. Exact rather than Euler so the
     result does not depend on how often it is sampled when c is constant.
     """
     if tau <= 0 or dt < 0:
         return target
-    return target + (previous - target) * math.exp(-dt / tau)
+    state = SensorState(np.array(previous, dtype=float), np.array(0.0))
+    return float(lag_model(tau).step(state, target, dt, np.random.default_rng(0))[1])
 
 
 @dataclass(frozen=True)
@@ -46,29 +54,45 @@ class GasConfig:
 
 
 class GasSensor:
-    """Samples ``plume`` at a point in the mission frame through ``model``; keeps the lag state."""
+    """Samples ``field`` at a point of the mission frame and a simulated time through ``model``.
 
-    def __init__(self, plume: Plume | None, model: SensorModel, rng: np.random.Generator) -> None:
-        self.plume = plume
+    Keeps the sensor's state between reads: a "mox" model lags by its own time constants; the
+    GAS_LAG_S parameter adds a plain first-order lag on top of any model's output.
+    """
+
+    def __init__(self, field: GasField | None, model: SensorModel, rng: np.random.Generator) -> None:
+        self.field = field
         self.model = model
         self.rng = rng
-        self._state: float | None = None
+        self._state: SensorState | None = None
+        self._lag: SensorState | None = None
         self._last_t = 0.0
 
-    def true_concentration(self, east: float, north: float) -> float:
-        if self.plume is None or not self.plume.sources:
+    @property
+    def plume(self) -> GasField | None:
+        return self.field
+
+    def true_concentration(self, east: float, north: float, now_s: float = 0.0) -> float:
+        if self.field is None:
             return 0.0
-        return float(self.plume(np.array([east, north])))
+        return float(self.field.concentration(np.array([east, north]), now_s))
 
     def read(self, east: float, north: float, now_s: float, lag_s: float) -> float:
-        """The reported value at simulated time ``now_s``; the lag acts on the sensor's raw output."""
-        raw = float(self.model.read(self.true_concentration(east, north), self.rng))
-        if self._state is None or lag_s <= 0:
-            self._state = raw
-        else:
-            self._state = first_order_lag(self._state, raw, now_s - self._last_t, lag_s)
+        """The reported value at simulated time ``now_s`` (reads come in non-decreasing time)."""
+        c = self.true_concentration(east, north, now_s)
+        dt = max(0.0, now_s - self._last_t)
         self._last_t = now_s
-        return self._state
+        if self._state is None:  # powered up and warmed where it first reads
+            self._state = self.model.start(c, self.rng)
+            raw = float(self.model.step(self._state, c, 0.0, self.rng)[1])
+        else:
+            self._state, out = self.model.step(self._state, c, dt, self.rng)
+            raw = float(out)
+        if lag_s <= 0 or self._lag is None:
+            self._lag = SensorState(np.array(raw), np.array(0.0))
+            return raw
+        self._lag, out = lag_model(lag_s).step(self._lag, raw, dt, self.rng)
+        return float(out)
 
 
 class GasEncoder(Protocol):

@@ -139,10 +139,10 @@ class SimFleet:
         times = self.dt * np.arange(1, ticks + 1)
         with np.errstate(divide="ignore", invalid="ignore"):
             frac = np.where(travel > 0, times[:, None] / travel[None, :], 1.0)
-        frac = frac[..., None]
-        true = np.where(frac >= 1.0, stop[None], origin[None] + (stop - origin)[None] * frac)
+        moving = frac < 1.0
+        true = np.where(moving[..., None], origin[None] + (stop - origin)[None] * frac[..., None], stop[None])
 
-        gas = self._concentrations(true, times)
+        gas = self._concentrations(true, moving, times)
         readings, errors = self._sense(rows, gas)
         reported = true + errors
 
@@ -159,10 +159,13 @@ class SimFleet:
         self.time_s += elapsed
         return FlightReport(ids, positions, nest, distances, elapsed, path=path)
 
-    def _concentrations(self, points: FloatArray, times: FloatArray) -> FloatArray:
-        """True concentration at (K, N, 2) points; a steady plume answers all ticks in one call."""
+    def _concentrations(self, points: FloatArray, moving: NDArray[np.bool_], times: FloatArray) -> FloatArray:
+        """True concentration at (K, N, 2) points. A steady plume is evaluated once per robot on
+        station and once per point in flight; any other field is asked tick by tick at its time."""
         if isinstance(self.field, Plume):
-            return self.field.concentration(points, self.time_s)
+            gas = np.broadcast_to(self.field.concentration(points[-1], self.time_s), moving.shape).copy()
+            gas[moving] = self.field.concentration(points[moving], self.time_s)
+            return gas
         at = self.time_s + times
         return np.stack([self.field.concentration(p, t) for p, t in zip(points, at, strict=True)])
 
@@ -171,9 +174,7 @@ class SimFleet:
         ticks = gas.shape[0]
         if self.sensor.stateful:
             state = SensorState(self._sensor_state.level[rows], self._sensor_state.drift[rows])
-            readings = np.empty_like(gas)
-            for k in range(ticks):
-                state, readings[k] = self.sensor.step(state, gas[k], self.dt, self.rng)
+            state, readings = self.sensor.steps(state, gas, self.dt, self.rng)
             self._sensor_state.level[rows] = state.level
             self._sensor_state.drift[rows] = state.drift
         else:

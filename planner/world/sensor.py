@@ -131,18 +131,38 @@ class SensorModel:
     def step(
         self, state: SensorState, concentration: ArrayLike, dt: float, rng: np.random.Generator
     ) -> tuple[SensorState, FloatArray]:
-        """Advance every sensor by ``dt`` s with ``concentration`` held over the step; report at its end.
+        """Advance every sensor by ``dt`` s with ``concentration`` held over the step; report at its end."""
+        state, outputs = self.steps(state, np.asarray(concentration, dtype=float)[None], dt, rng)
+        return state, outputs[0]
 
-        The lag is the exact solution of s' = (s(c) - s) / tau over the step, tau = ``rise_s`` while the
-        signal is below its target and ``decay_s`` above: the signal never crosses the target within a
-        step, so for constant input the result does not depend on how the time is cut into steps.
+    def steps(
+        self, state: SensorState, concentrations: ArrayLike, dt: float, rng: np.random.Generator
+    ) -> tuple[SensorState, FloatArray]:
+        """``len(concentrations)`` steps of ``dt`` s in a row, one report at the end of each: (K, ...).
+
+        The lag is the exact solution of s' = (s(c) - s) / tau over each step, tau = ``rise_s`` while
+        the signal is below its target and ``decay_s`` above: the signal never crosses the target
+        within a step, so for constant input the result does not depend on how time is cut into steps.
+        Only the recursion loops over steps; the response curve, noise and calibration are vectorised.
         """
-        c = np.asarray(concentration, dtype=float)
+        c = np.asarray(concentrations, dtype=float)
         if not self.stateful:
             return state, self.read(c, rng)
-        target = self.response(c)
-        tau = np.where(target > state.level, self.rise_s, self.decay_s)
-        keep = np.where(tau > 0, np.exp(-dt / np.where(tau > 0, tau, 1.0)), 0.0)
-        level = target + (state.level - target) * keep
-        drift = ou_step(state.drift, dt, self.drift_std, self.drift_correlation_s, rng)
-        return SensorState(level, drift), self._report(level + drift, rng)
+        targets = self.response(c)
+        rise = float(np.exp(-dt / self.rise_s)) if self.rise_s > 0 else 0.0
+        decay = float(np.exp(-dt / self.decay_s)) if self.decay_s > 0 else 0.0
+        levels = np.empty_like(targets)
+        level = state.level
+        for k, target in enumerate(targets):
+            level = target + (level - target) * np.where(target > level, rise, decay)
+            levels[k] = level
+        drift = state.drift
+        if self.drift_std > 0:
+            drifts = np.empty_like(targets)
+            for k in range(len(targets)):
+                drift = ou_step(drift, dt, self.drift_std, self.drift_correlation_s, rng)
+                drifts[k] = drift
+            levels_seen = levels + drifts
+        else:
+            levels_seen = levels
+        return SensorState(level, drift), self._report(levels_seen, rng)
