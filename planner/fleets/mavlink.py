@@ -19,7 +19,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from planner.engine.cuckoo import Targets
-from planner.fleets.base import FlightReport
+from planner.fleets.base import FlightReport, PathSamples
+from planner.fleets.nest import nest_reading
 from planner.mavlink import protocol
 from planner.mavlink.link import Link, wait_readable
 from planner.mavlink.vehicle import VehicleTracker
@@ -379,7 +380,10 @@ class MavlinkFleet:
         report_pos = np.array([self.local_position(rid) for rid in done], dtype=float).reshape(-1, 2)
         readings = np.array(
             [
-                np.mean(self.trackers[rid].gas_since(flights[rid].arrived_s)[-flight.samples_per_nest :])
+                nest_reading(
+                    self.trackers[rid].gas_since(flights[rid].arrived_s)[-flight.samples_per_nest :],
+                    flight.nest_reading,
+                )
                 for rid in done
             ],
             dtype=float,
@@ -390,7 +394,18 @@ class MavlinkFleet:
         elapsed = max((flights[rid].done_s - flights[rid].start_s for rid in done), default=0.0)
         rejoined = tuple(sorted(self._rejoined - self.lost - set(done)))
         self._rejoined.clear()
-        return FlightReport(tuple(done), report_pos, readings, distances, float(elapsed), rejoined)
+        path = self._path_samples({rid: flights[rid].start_s for rid in done})
+        return FlightReport(tuple(done), report_pos, readings, distances, float(elapsed), rejoined, path)
+
+    def _path_samples(self, since: dict[int, float]) -> PathSamples:
+        """Every gas reading of the flight with the position the vehicle reported as it arrived."""
+        samples = [(rid, s) for rid, t in since.items() for s in self.trackers[rid].gas_samples_since(t)]
+        lat = np.array([s.lat for _, s in samples], dtype=float)
+        lon = np.array([s.lon for _, s in samples], dtype=float)
+        east, north, _ = to_local(self.origin, lat, lon, np.full_like(lat, self.origin.altitude))
+        positions = np.column_stack([east, north]).reshape(-1, 2)
+        readings = np.array([s.value for _, s in samples], dtype=float)
+        return PathSamples(tuple(rid for rid, _ in samples), positions, readings)
 
     def _send_target(self, sysid: int, goal: tuple[float, float, float]) -> None:
         time_ms = int((self.trackers[sysid].time_s or 0.0) * 1000)

@@ -15,6 +15,9 @@ from planner.mavlink.protocol import GUIDED, Message, mav
 class GasSample:
     time_s: float
     value: float
+    lat: float | None = None
+    lon: float | None = None
+    """The vehicle's latest reported position when the reading arrived (None before a fix)."""
 
 
 @dataclass
@@ -76,8 +79,8 @@ class VehicleTracker:
             )
         elif kind == "NAMED_VALUE_FLOAT":
             if _name(msg.name) == self.gas_name:
-                self.gas.append(GasSample(msg.time_boot_ms / 1000.0, float(msg.value)))
-                del self.gas[:-256]
+                self.gas.append(GasSample(msg.time_boot_ms / 1000.0, float(msg.value), self.lat, self.lon))
+                del self.gas[:-1024]
         elif kind == "COMMAND_ACK":
             self.acks[msg.command] = msg.result
         elif kind == "STATUSTEXT":
@@ -110,6 +113,10 @@ class VehicleTracker:
 
     def gas_since(self, time_s: float) -> list[float]:
         return [s.value for s in self.gas if s.time_s >= time_s]
+
+    def gas_samples_since(self, time_s: float) -> list[GasSample]:
+        """The readings from ``time_s`` on that came with a position (for the flight-path samples)."""
+        return [s for s in self.gas if s.time_s >= time_s and s.lat is not None]
 
 
 def _name(value: str | bytes) -> str:

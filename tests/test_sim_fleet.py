@@ -1,0 +1,173 @@
+"""The time-stepped in-process fleet: pinned to the paper's fast path where they must agree, and
+sampling, lag, GPS error and timing where they must not."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from planner.engine import make_engine
+from planner.engine.cuckoo import Targets
+from planner.fleets.sim import SimFleet
+from planner.loop import run_mission
+from planner.mission import load_mission
+from planner.mission.schema import Flight
+from planner.world.navigation import NavigationModel
+from planner.world.plume import Plume, Source
+from planner.world.sensor import SensorModel
+
+PLUME = Plume((Source(10.0, 10.0, 12.0), Source(40.0, 45.0, 7.0)))
+MOX = SensorModel(kind="mox")
+GPS = NavigationModel(gps_error_m=1.0, imperfect_arrival=True)
+
+
+def targets(positions, generation: int = 0) -> Targets:
+    positions = np.asarray(positions, dtype=float)
+    return Targets(generation, tuple(range(1, len(positions) + 1)), positions)
+
+
+IDEAL = SensorModel()
+DEFAULT_FLIGHT = Flight()
+
+
+def fleet(sensor=IDEAL, navigation=None, time_stepped=None, flight=DEFAULT_FLIGHT, seed=0, field=PLUME):
+    return SimFleet(
+        field,
+        sensor,
+        1.0,
+        np.random.default_rng(seed),
+        flight=flight,
+        navigation=navigation,
+        time_stepped=time_stepped,
+    )
+
+
+ROUTE = [
+    [[11.0, 10.0], [12.0, 11.0], [30.0, 30.0], [40.0, 46.0]],
+    [[13.0, 10.5], [10.5, 10.5], [31.0, 28.0], [45.0, 45.0]],
+    [[11.5, 9.0], [25.0, 10.0], [30.5, 29.0], [41.0, 45.5]],
+]
+
+
+@pytest.mark.parametrize("how", ["mean", "max", "p90"])
+def test_an_ideal_world_time_stepped_reads_what_the_fast_path_reads(how: str) -> None:
+    flight = Flight(dwell_s=1.0, samples_per_nest=3, nest_reading=how)
+    fast, stepped = fleet(flight=flight), fleet(time_stepped=True, flight=flight)
+    assert not fast.time_stepped and stepped.time_stepped
+    for g, points in enumerate(ROUTE):
+        a, b = fast.fly_to(targets(points, g)), stepped.fly_to(targets(points, g))
+        np.testing.assert_array_equal(a.positions, b.positions)
+        np.testing.assert_array_equal(a.distances, b.distances)
+        if how == "mean":
+            np.testing.assert_allclose(a.readings, b.readings, rtol=1e-14)
+        else:
+            np.testing.assert_array_equal(a.readings, b.readings)
+        # the slowest robot's flight, then its dwell, on the 4 Hz grid
+        expected = math.ceil((a.elapsed_s + flight.dwell_s) / 0.25 - 1e-9) * 0.25
+        assert b.elapsed_s == pytest.approx(max(expected, 0.75))
+        assert a.path is None and len(b.path.readings) == round(b.elapsed_s / 0.25) * len(points)
+
+
+def test_a_whole_ideal_mission_time_stepped_makes_the_same_search() -> None:
+    mission = load_mission("missions/paper-4-sources.toml")
+    flight = dataclasses.replace(mission.flight, nest_reading="max")
+    outcomes = []
+    for stepped in (False, True):
+        engine = make_engine(
+            mission.algorithm, mission.area, mission.start, range(1, 51), np.random.default_rng(3)
+        )
+        f = SimFleet(
+            Plume(mission.simulation.sources, mission.simulation.plume),
+            SensorModel(),
+            1.0,
+            np.random.default_rng(4),
+            flight=flight,
+            time_stepped=stepped,
+        )
+        stop = dataclasses.replace(mission.stop, max_generations=25)
+        outcomes.append((run_mission(engine, f, stop), engine.declared_sources.copy()))
+    (fast, fast_declared), (stepped, stepped_declared) = outcomes
+    assert fast.generations == stepped.generations == 25
+    assert fast.samples == stepped.samples
+    np.testing.assert_array_equal(fast_declared, stepped_declared)
+    assert len(fast_declared) > 0
+    assert stepped.search_time_s > fast.search_time_s  # every generation also dwells
+
+
+def test_the_world_chooses_the_time_stepped_simulation() -> None:
+    assert not fleet().time_stepped
+    assert not fleet(SensorModel(kind="noisy", additive_noise=0.1)).time_stepped
+    assert fleet(MOX).time_stepped
+    assert fleet(navigation=NavigationModel(gps_error_m=0.5)).time_stepped
+    assert fleet(navigation=NavigationModel(imperfect_arrival=True)).time_stepped
+
+
+def test_a_lagging_sensor_reads_low_on_arrival_and_settles_with_a_longer_dwell() -> None:
+    c = PLUME.concentration(np.array([[11.0, 10.0]]), 0.0)[0]
+    start = [[11.0, 30.0]]  # clean air 20 m crosswind
+    readings = []
+    for dwell in (1.0, 15.0):
+        f = fleet(MOX, flight=Flight(dwell_s=dwell, nest_reading="mean"))
+        f.fly_to(targets(start))
+        readings.append(f.fly_to(targets([[11.0, 10.0]], 1)).readings[0])
+    short, long = readings
+    assert short < 0.6 * c  # 1 s on station of a 3 s rise, through a sub-linear response
+    assert long == pytest.approx(c, rel=0.02)
+
+
+def test_gps_error_moves_the_reported_positions_not_the_sampled_ones() -> None:
+    points = np.array([[20.0, 20.0]] * 200)
+    f = fleet(navigation=GPS, flight=Flight(arrival_tolerance=0.5))
+    f.fly_to(targets(points))
+    report = f.fly_to(targets(points + np.array([1.0, 0.0]), 1))
+    true = np.array(list(f.positions.values()))
+    assert np.linalg.norm(true - (points + np.array([1.0, 0.0])), axis=1).max() <= 0.5 + 1e-12
+    error = report.positions - true
+    assert 0.7 < error.std() < 1.3
+    # the readings are the plume's at the true stopping points, not at the reported ones
+    np.testing.assert_allclose(report.readings, PLUME.concentration(true, 0.0), rtol=1e-12)
+    assert report.path is not None and set(report.path.robot_ids) == set(range(1, 201))
+
+
+class Clocked:
+    """A real time-varying GasField: a uniform concentration that grows with time; it records the
+    times it is asked at (which must not decrease)."""
+
+    def __init__(self) -> None:
+        self.asked: list[float] = []
+
+    def concentration(self, points, t: float) -> np.ndarray:
+        assert not self.asked or t >= self.asked[-1]
+        self.asked.append(t)
+        return np.full(np.asarray(points).shape[:-1], 0.1 * t)
+
+
+def test_a_time_varying_field_is_asked_at_every_tick_of_the_flight() -> None:
+    field = Clocked()
+    f = fleet(field=field, flight=Flight(dwell_s=2.0, samples_per_nest=2, nest_reading="max"))
+    assert f.time_stepped
+    first = f.fly_to(targets([[0.0, 0.0], [1.0, 0.0]]))
+    second = f.fly_to(targets([[4.0, 0.0], [1.0, 0.0]], 1))
+    assert first.elapsed_s == 2.0 and second.elapsed_s == 6.0
+    ticks = np.array(field.asked[1:])  # the first call starts the sensors
+    np.testing.assert_allclose(np.diff(ticks), 0.25)
+    assert ticks[-1] == pytest.approx(8.0) and f.time_s == pytest.approx(8.0)
+    # each robot's last samples on station: robot 2 stayed put and was done after its dwell
+    np.testing.assert_allclose(second.readings, [0.8, 0.4])
+    assert len(second.path.readings) == 2 * 24
+
+
+def test_the_time_stepped_world_is_seeded() -> None:
+    def run(seed: int):
+        f = fleet(MOX, GPS, seed=seed, flight=Flight(dwell_s=3.0))
+        return [f.fly_to(targets(p, g)) for g, p in enumerate(ROUTE)]
+
+    a, b, c = run(5), run(5), run(6)
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_array_equal(x.positions, y.positions)
+        np.testing.assert_array_equal(x.readings, y.readings)
+        np.testing.assert_array_equal(x.path.positions, y.path.positions)
+    assert not np.array_equal(a[-1].positions, c[-1].positions)
