@@ -1,0 +1,178 @@
+"""Field realism: success and search time with a lagging MOX sensor and GPS error, and what dwell
+and nest reading the planner needs to cope.
+
+    python benchmarks/field_realism.py [--part table|dwell|tau|all] [--trials 100] [--seed 1] [--jobs N]
+                                       [--budget-h 1.0] [--figure docs/figures/degradation-sensor-tau.png]
+
+Every row runs the experiment harness (planner/experiments/montecarlo.py run_trials, the strict
+requirement, the same seeds) on a mission file changed only by the TOML tables of its condition and
+its flight rule, validated as a mission file is, and with the search-time budget set to
+``--budget-h`` (1 h: 4.5 times the ideal median; failing trials run to the budget, and at the
+missions' own 5 h they would make the study too slow to rerun). Prints Markdown tables; docs/results.md
+("Field realism") quotes its output. A new condition is one line of CONDITIONS: the puff plume,
+once merged, is ``"puff": {"simulation": {"plume": {...the puff block...}}}``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import os
+import time
+import tomllib
+from pathlib import Path
+
+from planner.experiments.montecarlo import run_trials, summarise
+from planner.mission import Mission, parse_mission
+
+ROOT = Path(__file__).resolve().parent.parent
+MISSIONS = {name: ROOT / "missions" / f"{name}.toml" for name in ("paper-4-sources", "paper-7-sources")}
+
+MOX = {"kind": "mox", "rise_s": 3.0, "decay_s": 16.0}
+"""TGS2620-like: about 3 s rise and 16 s decay, power-law response (exponent 0.6), calibrated."""
+GPS = {"gps_error_m": 1.0, "gps_correlation_s": 60.0, "imperfect_arrival": True}
+
+CONDITIONS: dict[str, dict] = {
+    "ideal": {},
+    "lag (MOX)": {"simulation": {"sensor": MOX}},
+    "GPS error": {"simulation": {"navigation": GPS}},
+    "lag + GPS": {"simulation": {"sensor": MOX, "navigation": GPS}},
+}
+"""Overrides of the mission's TOML, per condition."""
+
+FLIGHTS: dict[str, dict] = {
+    "paper": {},
+    "coping": {"flight": {"dwell_s": 20.0, "nest_reading": "max"}},
+}
+"""The mission's own flight rule (dwell 1 s, mean of 3) and the one chosen by the dwell sweep."""
+
+
+def merged(base: dict, *overrides: dict) -> dict:
+    """``base`` with every override's tables merged in, key by key (deep)."""
+    out = copy.deepcopy(base)
+    for override in overrides:
+        for key, value in override.items():
+            if isinstance(value, dict) and isinstance(out.get(key), dict):
+                out[key] = merged(out[key], value)
+            else:
+                out[key] = copy.deepcopy(value)
+    return out
+
+
+def mission(name: str, budget_h: float, *overrides: dict) -> Mission:
+    data = tomllib.loads(MISSIONS[name].read_text(encoding="utf-8"))
+    budget = {"stop": {"flight_time_budget_h": budget_h}}
+    return parse_mission(merged(data, budget, *overrides), f"{name} {overrides}")
+
+
+HEADER = (
+    "| mission | condition | flight | success (95% Wilson) | median search time h | "
+    "false / trial | missed / trial | wall s |\n|---|---|---|---|---|---|---|---|"
+)
+
+
+def row(args: argparse.Namespace, name: str, condition: str, flight: str, *overrides: dict) -> dict:
+    m = mission(name, args.budget_h, *overrides)
+    start = time.perf_counter()
+    s = summarise(m.algorithm.name, run_trials(m, args.trials, args.seed, args.jobs))
+    wall = time.perf_counter() - start
+    low, high = s.success_rate_ci95
+    median = "-" if s.median_search_time_h is None else f"{s.median_search_time_h:.3f}"
+    print(
+        f"| {name} | {condition} | {flight} | {s.success_rate:.0%} ({low:.0%}-{high:.0%}) | {median} "
+        f"| {s.mean_false_declarations:.2f} | {s.mean_missed_sources:.2f} | {wall:.0f} |",
+        flush=True,
+    )
+    return {"success": s.success_rate, "low": low, "high": high, "median_h": s.median_search_time_h}
+
+
+def table(args: argparse.Namespace) -> None:
+    print(
+        f"\nConditions x flight rules, {args.trials} trials each, seed {args.seed}, "
+        f"budget {args.budget_h:g} h\n\n{HEADER}"
+    )
+    for name in MISSIONS:
+        for condition, world in CONDITIONS.items():
+            for flight, rule in FLIGHTS.items():
+                row(args, name, condition, flight, world, rule)
+
+
+def dwell(args: argparse.Namespace) -> None:
+    print(f"\nDwell and nest reading, paper-4-sources, lag + GPS, {args.trials} trials each\n\n{HEADER}")
+    world = CONDITIONS["lag + GPS"]
+    for dwell_s, hows in ((1.0, MEAN_MAX), (8.0, MEAN_MAX), (16.0, MEAN_MAX), (20.0, ALL), (24.0, MEAN_MAX)):
+        for how in hows:
+            rule = {"flight": {"dwell_s": dwell_s, "nest_reading": how}}
+            row(args, "paper-4-sources", "lag + GPS", f"dwell {dwell_s:g} s, {how}", world, rule)
+
+
+MEAN_MAX = ("mean", "max")
+ALL = ("mean", "max", "p90")
+
+TAUS = (0.0, 2.0, 4.0, 8.0, 16.0, 32.0)
+"""Decay time constants of the degradation curve; the rise is 3/16 of it, as for the TGS2620."""
+
+
+def tau(args: argparse.Namespace) -> None:
+    print(f"\nSensor time constant, paper-4-sources, lag + GPS, {args.trials} trials each\n\n{HEADER}")
+    curves: dict[str, list[dict]] = {}
+    for label, dwell_for in (
+        ("paper flight (dwell 1 s, mean)", lambda t: {}),
+        (
+            "coping (dwell 1.25 tau_decay, max)",
+            lambda t: {"dwell_s": max(1.0, 1.25 * t), "nest_reading": "max"},
+        ),
+    ):
+        points = []
+        for t in TAUS:
+            sensor = {"kind": "mox", "rise_s": 3.0 * t / 16.0, "decay_s": t}
+            world = {"simulation": {"sensor": sensor, "navigation": GPS}}
+            rule = {"flight": dwell_for(t)} if dwell_for(t) else {}
+            points.append(row(args, "paper-4-sources", f"decay tau {t:g} s", label, world, rule))
+        curves[label] = points
+    if args.figure:
+        plot(curves, Path(args.figure), args.trials)
+
+
+def plot(curves: dict[str, list[dict]], path: Path, trials: int) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    for label, points in curves.items():
+        y = [100 * p["success"] for p in points]
+        err = [
+            [100 * (p["success"] - p["low"]) for p in points],
+            [100 * (p["high"] - p["success"]) for p in points],
+        ]
+        ax.errorbar(TAUS, y, yerr=err, marker="o", capsize=3, label=label)
+    ax.set_xlabel("sensor decay time constant tau_decay, s (rise = 3/16 of it)")
+    ax.set_ylabel(f"trials finding all 4 sources, % (n = {trials})")
+    ax.set_title("paper-4-sources, MOX sensor + 1 m GPS error")
+    ax.set_ylim(-5, 105)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    print(f"\nwrote {path}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--part", choices=("table", "dwell", "tau", "all"), default="all")
+    parser.add_argument("--trials", type=int, default=100)
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    parser.add_argument("--budget-h", type=float, default=1.0, help="search-time budget per trial (1 h)")
+    parser.add_argument("--figure", default=str(ROOT / "docs" / "figures" / "degradation-sensor-tau.png"))
+    args = parser.parse_args()
+    for part, run in (("table", table), ("dwell", dwell), ("tau", tau)):
+        if args.part in (part, "all"):
+            run(args)
+
+
+if __name__ == "__main__":
+    main()
