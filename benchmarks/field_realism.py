@@ -37,6 +37,8 @@ CONDITIONS: dict[str, dict] = {
     "lag (MOX)": {"simulation": {"sensor": MOX}},
     "GPS error": {"simulation": {"navigation": GPS}},
     "lag + GPS": {"simulation": {"sensor": MOX, "navigation": GPS}},
+    # once the puff plume is merged, with PUFF its [simulation.plume] table:
+    # "puff + lag + GPS": {"simulation": {"plume": PUFF, "sensor": MOX, "navigation": GPS}},
 }
 """Overrides of the mission's TOML, per condition."""
 
