@@ -1,8 +1,8 @@
 """Field realism: success and search time with a lagging MOX sensor and GPS error, and what dwell
 and nest reading the planner needs to cope.
 
-    python benchmarks/field_realism.py [--part table|dwell|tau|all] [--trials 100] [--seed 1] [--jobs N]
-                                       [--budget-h 1.0] [--figure docs/figures/degradation-sensor-tau.png]
+    python benchmarks/field_realism.py [--part table|dwell|tau|navigation|all] [--trials 100] [--seed 1]
+        [--jobs N] [--budget-h 1.0] [--figure docs/figures/degradation-sensor-tau.png]
 
 Every row runs the experiment harness (planner/experiments/montecarlo.py run_trials, the strict
 requirement, the same seeds) on a mission file changed only by the TOML tables of its condition and
@@ -108,6 +108,21 @@ def dwell(args: argparse.Namespace) -> None:
             row(args, "paper-4-sources", "lag + GPS", f"dwell {dwell_s:g} s, {how}", world, rule)
 
 
+def navigation(args: argparse.Namespace) -> None:
+    print(f"\nNavigation one effect at a time, paper-4-sources, {args.trials} trials each\n\n{HEADER}")
+    rows = (
+        ("imperfect arrival only", {"imperfect_arrival": True}),
+        ("GPS 1 m only", {"gps_error_m": 1.0}),
+        ("GPS 0.5 m + arrival", {"gps_error_m": 0.5, "imperfect_arrival": True}),
+    )
+    for label, nav in rows:
+        row(args, "paper-4-sources", label, "paper", {"simulation": {"navigation": nav}})
+    nav = {"gps_error_m": 0.5, "gps_correlation_s": 60.0, "imperfect_arrival": True}
+    for name in MISSIONS:
+        world = {"simulation": {"sensor": MOX, "navigation": nav}}
+        row(args, name, "lag + GPS 0.5 m", "coping", world, FLIGHTS["coping"])
+
+
 MEAN_MAX = ("mean", "max")
 ALL = ("mean", "max", "p90")
 
@@ -164,14 +179,14 @@ def plot(curves: dict[str, list[dict]], path: Path, trials: int) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--part", choices=("table", "dwell", "tau", "all"), default="all")
+    parser.add_argument("--part", choices=("table", "dwell", "tau", "navigation", "all"), default="all")
     parser.add_argument("--trials", type=int, default=100)
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--budget-h", type=float, default=1.0, help="search-time budget per trial (1 h)")
     parser.add_argument("--figure", default=str(ROOT / "docs" / "figures" / "degradation-sensor-tau.png"))
     args = parser.parse_args()
-    for part, run in (("table", table), ("dwell", dwell), ("tau", tau)):
+    for part, run in (("table", table), ("dwell", dwell), ("tau", tau), ("navigation", navigation)):
         if args.part in (part, "all"):
             run(args)
 
