@@ -161,8 +161,8 @@ def plot(curves: dict[str, list[dict]], path: Path, trials: int) -> None:
     for label, points in curves.items():
         y = [100 * p["success"] for p in points]
         err = [
-            [100 * (p["success"] - p["low"]) for p in points],
-            [100 * (p["high"] - p["success"]) for p in points],
+            [max(0.0, 100 * (p["success"] - p["low"])) for p in points],
+            [max(0.0, 100 * (p["high"] - p["success"])) for p in points],
         ]
         ax.errorbar(TAUS, y, yerr=err, marker="o", capsize=3, label=label)
     ax.set_xlabel("sensor decay time constant tau_decay, s (rise = 3/16 of it)")
