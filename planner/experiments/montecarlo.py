@@ -78,7 +78,9 @@ def build_trial(mission: Mission, seed: int, trial: int) -> tuple[ClassicalCSA, 
         engine_rng,
     )
     field = gas_field(sim, field_rng(seed, trial), mission.area)
-    fleet = SimFleet(field, sim.sensor, mission.swarm.speed, world_rng)
+    fleet = SimFleet(
+        field, sim.sensor, mission.swarm.speed, world_rng, flight=mission.flight, navigation=sim.navigation
+    )
     return engine, fleet, plume
 
 
