@@ -1,22 +1,23 @@
 """Monte-Carlo trials of a mission in the in-process simulation, scored against ground truth.
 
 Trial t of seed S always draws from the same streams (``SeedSequence(S).spawn``), whatever the
-number of worker processes, so results are reproducible and independent of ``jobs``.
+number of worker processes and wherever they run (``executor``), so results are reproducible
+and independent of ``jobs`` and of the cluster.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Callable, Iterator
-from concurrent.futures import ProcessPoolExecutor
+from collections.abc import Callable, Hashable, Iterator, Mapping
 from dataclasses import dataclass
 from statistics import median
-from typing import Literal
+from typing import Literal, TypeVar
 
 import numpy as np
 
 from planner.engine import ClassicalCSA, make_engine
+from planner.experiments.executor import gather, open_executor
 from planner.fleets.sim import SimFleet
 from planner.loop import MissionOutcome, StopReason, run_mission
 from planner.mission.schema import Mission
@@ -146,6 +147,40 @@ def _run_chunk(args: tuple[Mission, int, list[int], StopMode]) -> list[TrialResu
     return [run_trial(mission, seed, t, stop_mode) for t in trials]
 
 
+K = TypeVar("K", bound=Hashable)
+
+
+def run_cells(
+    missions: Mapping[K, Mission],
+    trials: int,
+    seed: int,
+    jobs: int = 1,
+    stop_mode: StopMode = "requirement",
+    progress: Callable[[int], None] | None = None,
+    scheduler: str | None = None,
+    chunk: int | None = None,
+) -> dict[K, list[TrialResult]]:
+    """``trials`` trials of every mission (a cell), all on one executor (see ``executor``).
+
+    Trial t of a cell is ``run_trial(mission, seed, t)`` whatever the executor, the number of
+    workers or the chunking, so the results (returned in trial order) never depend on them.
+    ``progress(n)`` is called as n more trials finish.
+    """
+    with open_executor(jobs, scheduler) as workers:
+        size = chunk or max(1, math.ceil(trials / (workers.slots * 4)))
+        tasks = [
+            (key, mission, seed, list(range(i, min(i + size, trials))), stop_mode)
+            for key, mission in missions.items()
+            for i in range(0, trials, size)
+        ]
+        done = None if progress is None else lambda _i, part: progress(len(part))
+        parts = gather(workers, _run_chunk, [task[1:] for task in tasks], done)
+    results: dict[K, list[TrialResult]] = {key: [] for key in missions}
+    for task, part in zip(tasks, parts, strict=True):
+        results[task[0]].extend(part)
+    return results
+
+
 def run_trials(
     mission: Mission,
     trials: int,
@@ -153,25 +188,10 @@ def run_trials(
     jobs: int = 1,
     stop_mode: StopMode = "requirement",
     progress: Callable[[int], None] | None = None,
+    scheduler: str | None = None,
 ) -> list[TrialResult]:
-    """Run ``trials`` trials, in ``jobs`` processes; ``progress(n)`` is called as n more finish."""
-    indices = list(range(trials))
-    if jobs <= 1 or trials < 2:
-        results = []
-        for t in indices:
-            results.append(run_trial(mission, seed, t, stop_mode))
-            if progress:
-                progress(1)
-        return results
-    size = max(1, math.ceil(trials / (jobs * 4)))
-    chunks = [indices[i : i + size] for i in range(0, trials, size)]
-    results = []
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
-        for chunk in pool.map(_run_chunk, [(mission, seed, c, stop_mode) for c in chunks]):
-            results.extend(chunk)
-            if progress:
-                progress(len(chunk))
-    return sorted(results, key=lambda r: r.trial)
+    """Run ``trials`` trials, in ``jobs`` processes or on the Dask cluster at ``scheduler``."""
+    return run_cells({0: mission}, trials, seed, jobs, stop_mode, progress, scheduler)[0]
 
 
 @dataclass(frozen=True)

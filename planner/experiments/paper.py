@@ -12,7 +12,6 @@ from __future__ import annotations
 import dataclasses
 import statistics
 from collections.abc import Callable, Iterable
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,10 +19,9 @@ import numpy as np
 
 from planner.experiments.montecarlo import (
     Summary,
-    TrialResult,
     build_trial,
     requirement_for,
-    run_trial,
+    run_cells,
     summarise,
 )
 from planner.experiments.oracle import oracle_times_h
@@ -126,11 +124,6 @@ def _oracle(mission: Mission, trials: int, seed: int) -> Oracle:
     )
 
 
-def _run_cell_chunk(args: tuple[Mission, int, list[int]]) -> list[TrialResult]:
-    mission, seed, trials = args
-    return [run_trial(mission, seed, t) for t in trials]
-
-
 def run_reproduction(
     scenarios: Iterable[Scenario],
     trials: int,
@@ -139,34 +132,20 @@ def run_reproduction(
     algorithms: tuple[str, ...] = ALGORITHMS,
     progress: Callable[[int], None] | None = None,
     chunk: int = 10,
+    scheduler: str | None = None,
 ) -> Reproduction:
     """Every cell, ``trials`` trials each with the same seed; ``progress(n)`` as n trials finish.
 
-    The trials of all cells share one process pool (so no core idles at the end of a cell);
-    trial t of a cell is ``run_trial(mission, seed, t)`` exactly as ``run_trials`` runs it, so
-    the numbers do not depend on ``jobs`` or ``chunk`` (tested).
+    The trials of all cells share one executor (so no core idles at the end of a cell; a Dask
+    cluster at ``scheduler`` instead of ``jobs`` local processes); trial t of a cell is
+    ``run_trial(mission, seed, t)`` exactly as ``run_trials`` runs it, so the numbers do not
+    depend on ``jobs``, ``chunk`` or the cluster (tested).
     """
     scenarios = tuple(scenarios)
-    keys = [(s.key, a) for s in scenarios for a in algorithms]
     missions = {(s.key, a): cell_mission(s.mission, a) for s in scenarios for a in algorithms}
-    tasks = [(key, list(range(i, min(i + chunk, trials)))) for key in keys for i in range(0, trials, chunk)]
-    results: dict[tuple[str, str], list[TrialResult]] = {key: [] for key in keys}
-    if jobs <= 1:
-        for key, part in tasks:
-            results[key].extend(_run_cell_chunk((missions[key], seed, part)))
-            if progress:
-                progress(len(part))
-    else:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
-            futures = {pool.submit(_run_cell_chunk, (missions[key], seed, part)): key for key, part in tasks}
-            for future in as_completed(futures):
-                part_results = future.result()
-                results[futures[future]].extend(part_results)
-                if progress:
-                    progress(len(part_results))
+    results = run_cells(missions, trials, seed, jobs, progress=progress, scheduler=scheduler, chunk=chunk)
     cells: dict[tuple[str, str], Cell] = {}
-    for key in keys:
-        ordered = sorted(results[key], key=lambda r: r.trial)
+    for key, ordered in results.items():
         times = tuple(r.search_time_h for r in ordered if r.success)
         cells[key] = Cell(key[0], key[1], summarise(key[1], ordered), times)
     oracle = {s.key: _oracle(s.mission, trials, seed) for s in scenarios}
