@@ -1,4 +1,4 @@
-"""The ``planner`` command: run, simulate and check missions; replay and recover flight logs."""
+"""The ``planner`` command: run, simulate, sweep and check missions; experiments; flight logs."""
 
 from __future__ import annotations
 
@@ -149,12 +149,200 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument("--tlog", type=Path, required=True, metavar="OUT", help="the telemetry log to write")
     export.set_defaults(handler=_export, needs_mission=False)
 
+    _add_experiment(commands)
+    _add_sweep(commands)
+
     check = commands.add_parser(
         "check", help="validate a mission file without flying", description="Validate MISSION."
     )
     check.add_argument("mission", help="mission file (TOML)")
     check.set_defaults(handler=_check)
     return parser
+
+
+def _add_executor_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--trials", type=_int_at_least(1), default=100, help="trials per cell (100)")
+    parser.add_argument("--seed", type=_int_at_least(0), default=1, help="seed of the trials' streams (1)")
+    parser.add_argument(
+        "--jobs",
+        type=_int_at_least(1),
+        default=os.cpu_count() or 1,
+        help="local worker processes (all cores)",
+    )
+    parser.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="run the trials on this Dask cluster (e.g. tcp://host:8786) instead of local processes; "
+        "same seeds, same numbers",
+    )
+
+
+def _add_experiment(commands) -> None:  # type: ignore[no-untyped-def]
+    experiment = commands.add_parser(
+        "experiment",
+        help="regenerate docs/results.md: the paper's Section 4, random layouts",
+        description="Experiments of issue 6; each writes its part of docs/results.md.",
+    )
+    kinds = experiment.add_subparsers(dest="experiment", required=True, parser_class=_Parser)
+    paper = kinds.add_parser(
+        "paper",
+        help="reproduce every figure and table of the paper's Section 4",
+        description="Run Figures 5 and 7 and Tables 1-4 for the classical and improved CSA and GSO, with "
+        "the oracle bound, and write OUT and the PNGs in OUT's figures/ folder (sections written by "
+        "other experiments are kept).",
+    )
+    _add_executor_options(paper)
+    paper.add_argument("--out", type=Path, default=Path("docs/results.md"), help="docs/results.md")
+    paper.add_argument(
+        "--missions", type=Path, default=Path("missions"), help="folder of the paper-*.toml files (missions)"
+    )
+    paper.set_defaults(handler=_experiment_paper, needs_mission=False)
+    layouts = kinds.add_parser(
+        "layouts",
+        help="every engine on random layouts: success, median time, oracle multiple",
+        description="Draw LAYOUTS random sites (planner/experiments/layouts.py) and run every engine on "
+        "each; rewrite the 'Random layouts' section of OUT.",
+    )
+    layouts.add_argument("--layouts", type=_int_at_least(1), default=20, help="number of layouts (20)")
+    _add_executor_options(layouts)
+    layouts.add_argument("--out", type=Path, default=Path("docs/results.md"), help="docs/results.md")
+    layouts.add_argument("--note", default="", help="a sentence added to the section (e.g. why fewer trials)")
+    layouts.set_defaults(handler=_experiment_layouts, needs_mission=False)
+
+
+def _add_sweep(commands) -> None:  # type: ignore[no-untyped-def]
+    from planner.engine import ENGINES
+
+    sweep = commands.add_parser(
+        "sweep",
+        help="sweep one or two search parameters and recommend a setting",
+        description="Run trials of MISSION for every value (pair) of the --param settings, write "
+        "sweep.json, sweep.csv and heatmaps (one parameter: a line plot) to OUT, and recommend the "
+        "setting with the lowest median search time among those that reach --min-success.",
+    )
+    sweep.add_argument("mission", help="mission file (TOML) with a [simulation] block")
+    sweep.add_argument(
+        "--param",
+        action="append",
+        required=True,
+        type=_sweep_param,
+        metavar="NAME=VALUES",
+        help="a [algorithm] field (b = territory_side, K = declaration_period, pa = discovery_rate) and "
+        "its values: 3..8, 2..6:0.5 or 4,6,9; once or twice",
+    )
+    _add_executor_options(sweep)
+    sweep.add_argument("--algorithm", choices=list(ENGINES), help="override the mission's algorithm")
+    sweep.add_argument("--out", type=Path, help="output folder (sweeps/<mission name>)")
+    sweep.add_argument(
+        "--min-success", type=_float_above(0), default=0.99, help="success the recommendation needs (0.99)"
+    )
+    sweep.add_argument(
+        "--criterion",
+        choices=["point", "wilson"],
+        default="point",
+        help="judge --min-success by the point estimate (default) or the Wilson 95%% lower bound",
+    )
+    sweep.set_defaults(handler=_sweep)
+
+
+def _sweep_param(text: str):  # type: ignore[no-untyped-def]
+    from planner.experiments.sweep import SweepError, parse_param
+
+    try:
+        return parse_param(text)
+    except SweepError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _command(args: argparse.Namespace, *words: str) -> str:
+    where = f" --scheduler {args.scheduler}" if args.scheduler else f" --jobs {args.jobs}"
+    return " ".join(words) + f" --trials {args.trials} --seed {args.seed}{where}"
+
+
+def _experiment_paper(args: argparse.Namespace) -> int:
+    from planner.experiments.commands import experiment_paper
+    from planner.experiments.executor import ExecutorError
+
+    if not (args.missions / "paper-4-sources.toml").is_file():
+        print(
+            f"planner experiment paper: error: {args.missions}: no paper-*.toml mission files there "
+            "(run from the repository root or give --missions)",
+            file=sys.stderr,
+        )
+        return 2
+    command = getattr(args, "command_line", None) or _command(args, "planner experiment paper")
+    try:
+        done = experiment_paper(
+            args.missions, args.trials, args.seed, args.jobs, args.out, command, args.scheduler
+        )
+    except (ExecutorError, MissionError) as exc:
+        print(f"planner experiment paper: error: {exc}", file=sys.stderr)
+        return 2
+    print(f"wrote {done.out}; {done.trials} trials in {done.wall_s:.1f} s on {done.where}")
+    return 0
+
+
+def _experiment_layouts(args: argparse.Namespace) -> int:
+    from planner.experiments.commands import experiment_layouts
+    from planner.experiments.executor import ExecutorError
+
+    command = getattr(args, "command_line", None) or _command(
+        args, f"planner experiment layouts --layouts {args.layouts}"
+    )
+    try:
+        done = experiment_layouts(
+            args.layouts, args.trials, args.seed, args.jobs, args.out, command, args.scheduler, args.note
+        )
+    except ExecutorError as exc:
+        print(f"planner experiment layouts: error: {exc}", file=sys.stderr)
+        return 2
+    print(
+        f"wrote the Random layouts section of {done.out}; {done.trials} trials in {done.wall_s:.1f} s "
+        f"on {done.where}"
+    )
+    return 0
+
+
+def _sweep(args: argparse.Namespace, mission: Mission) -> int:
+    from planner.experiments.executor import ExecutorError
+    from planner.experiments.sweep import (
+        SweepError,
+        recommend,
+        recommendation_text,
+        run_sweep,
+        sweep_missions,
+        write_plots,
+        write_tables,
+    )
+    from planner.report import progress_bar
+
+    try:
+        cells = len(sweep_missions(mission, args.param, args.algorithm))
+        with progress_bar(cells * args.trials, f"sweep of {cells} settings") as advance:
+            sweep = run_sweep(
+                args.mission,
+                mission,
+                args.param,
+                args.trials,
+                args.seed,
+                args.jobs,
+                args.scheduler,
+                args.algorithm,
+                advance,
+            )
+    except (SweepError, ExecutorError) as exc:
+        print(f"planner sweep: error: {exc}", file=sys.stderr)
+        return 2
+    out = args.out or Path("sweeps") / Path(args.mission).stem
+    rec = recommend(sweep, args.min_success, args.criterion)
+    written = write_tables(sweep, rec, out)
+    try:
+        written += write_plots(sweep, rec, out)
+    except ImportError:
+        print("matplotlib is missing (pip install '.[plots]'): no plots written", file=sys.stderr)
+    print(recommendation_text(sweep, rec))
+    print("wrote " + ", ".join(str(p) for p in written))
+    return 0
 
 
 def _check(args: argparse.Namespace, mission: Mission) -> int:

@@ -1,0 +1,172 @@
+"""Every engine on random layouts (issue 6): the "Random layouts" section of docs/results.md.
+
+The layouts are ``random_layouts(count, seed)``; each is run like a paper scenario
+(``run_reproduction``: same cells, trials, seeds, GSO cap and oracle), for every engine
+``planner.engine.ENGINES`` names, so an engine added there appears here without a change.
+"""
+
+from __future__ import annotations
+
+import statistics
+from collections.abc import Callable
+
+from planner.engine import ENGINES
+from planner.experiments.layouts import random_layouts
+from planner.experiments.montecarlo import Summary, wilson_interval
+from planner.experiments.paper import GSO_MAX_GENERATIONS, Reproduction, Scenario, run_reproduction
+
+SECTION = "random-layouts"
+
+
+def layout_scenarios(count: int, seed: int) -> list[Scenario]:
+    return [Scenario(f"layout-{i}", f"{i}", mission) for i, mission in enumerate(random_layouts(count, seed))]
+
+
+def run_layouts(
+    count: int,
+    trials: int,
+    seed: int,
+    jobs: int = 1,
+    scheduler: str | None = None,
+    progress: Callable[[int], None] | None = None,
+    algorithms: tuple[str, ...] | None = None,
+) -> Reproduction:
+    """``trials`` trials of every engine on each of ``count`` layouts (trial and layout seed ``seed``)."""
+    algorithms = tuple(ENGINES) if algorithms is None else algorithms
+    return run_reproduction(
+        layout_scenarios(count, seed), trials, seed, jobs, algorithms, progress, scheduler=scheduler
+    )
+
+
+def algorithms_of(repro: Reproduction) -> list[str]:
+    return list(dict.fromkeys(algorithm for _, algorithm in repro.cells))
+
+
+def _bound(repro: Reproduction, key: str, algorithm: str) -> float:
+    oracle = repro.oracle[key]
+    return oracle.largest_h if algorithm == "classical" else oracle.all_h
+
+
+def _cell(s: Summary, bound_h: float) -> str:
+    low, high = s.success_rate_ci95
+    rate = f"{s.success_rate:.0%} ({low:.0%}-{high:.0%})"
+    if s.median_search_time_h is None:
+        return f"{rate}, -"
+    return f"{rate}, {s.median_search_time_h:.3f} h, {s.median_search_time_h / bound_h:.0f}x"
+
+
+def layout_table(repro: Reproduction) -> list[str]:
+    """What each layout is: the site, the swarm and what the rules set for it."""
+    lines = [
+        "| layout | area m (corner) | sources (rates) | robots, N-hat | b m | threshold "
+        "| wind m/s, toward | start |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for scenario in repro.scenarios:
+        m = scenario.mission
+        assert m.simulation is not None
+        a, sim, cfg = m.area, m.simulation, m.algorithm
+        rates = ", ".join(f"{s.rate:g}" for s in sim.sources)
+        start = "uniform" if m.swarm.start is None else "corner"
+        lines.append(
+            f"| {scenario.label} | {a.width:.0f} x {a.height:.0f} ({a.x_min:g}, {a.y_min:g}) "
+            f"| {len(sim.sources)} ({rates}) | {m.swarm.robots}, {cfg.n_hat} | {cfg.territory_side:g} "
+            f"| {cfg.gas_threshold:g} | {sim.plume.wind_speed:g}, {sim.plume.wind_direction_deg:g} deg "
+            f"| {start} |"
+        )
+    return lines
+
+
+def results_table(repro: Reproduction) -> list[str]:
+    """Per layout and engine: success (95% Wilson), median search time, multiple of the oracle."""
+    algorithms = algorithms_of(repro)
+    lines = [
+        "| layout | oracle h (all; largest) | " + " | ".join(algorithms) + " |",
+        "|---|---|" + "---|" * len(algorithms),
+    ]
+    for scenario in repro.scenarios:
+        o = repro.oracle[scenario.key]
+        cells = [
+            _cell(repro.cell(scenario.key, a).summary, _bound(repro, scenario.key, a)) for a in algorithms
+        ]
+        lines.append(f"| {scenario.label} | {o.all_h:.4f}; {o.largest_h:.4f} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def engine_totals(repro: Reproduction, algorithm: str) -> dict[str, float]:
+    """Over all layouts: pooled success and interval, layouts at >= 99%, worst layout, medians."""
+    summaries = [(s.key, repro.cell(s.key, algorithm).summary) for s in repro.scenarios]
+    k = sum(s.successes for _, s in summaries)
+    n = sum(s.trials for _, s in summaries)
+    low, high = wilson_interval(k, n)
+    times = [s.median_search_time_h for _, s in summaries if s.median_search_time_h is not None]
+    multiples = [
+        s.median_search_time_h / _bound(repro, key, algorithm)
+        for key, s in summaries
+        if s.median_search_time_h is not None
+    ]
+    return {
+        "pooled": k / n,
+        "low": low,
+        "high": high,
+        "at_99": sum(s.success_rate >= 0.99 for _, s in summaries),
+        "worst": min(s.success_rate for _, s in summaries),
+        "median_time_h": statistics.median(times) if times else float("nan"),
+        "median_multiple": statistics.median(multiples) if multiples else float("nan"),
+    }
+
+
+def totals_table(repro: Reproduction) -> list[str]:
+    lines = [
+        "| engine | all trials pooled (95% Wilson) | layouts with >= 99% | worst layout "
+        "| median of the layouts' median times h | median oracle multiple |",
+        "|---|---|---|---|---|---|",
+    ]
+    for algorithm in algorithms_of(repro):
+        t = engine_totals(repro, algorithm)
+        lines.append(
+            f"| {algorithm} | {t['pooled']:.1%} ({t['low']:.1%}-{t['high']:.1%}) "
+            f"| {t['at_99']:.0f} of {len(repro.scenarios)} | {t['worst']:.0%} "
+            f"| {t['median_time_h']:.3f} | {t['median_multiple']:.0f}x |"
+        )
+    return lines
+
+
+def layouts_markdown(repro: Reproduction, command: str, wall_s: float, where: str, note: str = "") -> str:
+    """The body of the "Random layouts" section."""
+    count = len(repro.scenarios)
+    out = [
+        "## Random layouts",
+        "",
+        "Regenerated by one command (it rewrites only this section of the file):",
+        "",
+        "```",
+        command,
+        "```",
+        "",
+        f"{count} layouts drawn by `planner/experiments/layouts.py` (layout i from",
+        f"`SeedSequence([{repro.seed}, i])`; its docstring gives the ranges and the rules that set b, the",
+        "gas threshold, N-hat and the budget from the site), so that no setting is tuned to the paper's",
+        f"seven scenarios alone. {repro.trials} trials per layout and engine, trial t from",
+        f"`SeedSequence([{repro.seed}, t])`, every engine in `planner.engine.ENGINES`, the paper",
+        "harness's rules: the strict one-to-one requirement (the classical CSA: its one-source",
+        f"requirement, with the largest-source oracle), GSO capped at {GSO_MAX_GENERATIONS} generations,",
+        f"success within the layout's budget. The whole run took {wall_s:.0f} s of wall time on",
+        f"{where} of this machine (2 cores).{(' ' + note) if note else ''}",
+        "",
+        "### The layouts",
+        "",
+        *layout_table(repro),
+        "",
+        "### Success, median search time and oracle multiple",
+        "",
+        "Each cell: share of trials meeting the requirement (95% Wilson interval), median search time",
+        "over the successful trials, and that median over the oracle's time for the same starts.",
+        "",
+        *results_table(repro),
+        "",
+        "### Over all layouts",
+        "",
+        *totals_table(repro),
+    ]
+    return "\n".join(out) + "\n"
