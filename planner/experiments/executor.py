@@ -11,6 +11,7 @@ Dask (``pip install '.[cluster]'``) is imported only when a scheduler address is
 
 from __future__ import annotations
 
+import socket
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
 from contextlib import contextmanager
@@ -69,6 +70,7 @@ def _dask(scheduler: str, timeout_s: float) -> Iterator[Workers]:
             f"--scheduler {scheduler}: Dask is not installed (pip install '.[cluster]')"
         ) from None
     try:
+        _reachable(scheduler, timeout_s)
         client = Client(scheduler, timeout=timeout_s)
     except (OSError, TimeoutError, ValueError) as exc:
         raise ExecutorError(
@@ -81,6 +83,18 @@ def _dask(scheduler: str, timeout_s: float) -> Iterator[Workers]:
         yield Workers(client.get_executor(pure=False), slots, f"Dask at {scheduler}: {slots} threads")
     finally:
         client.close()
+
+
+def _reachable(scheduler: str, timeout_s: float) -> None:
+    """Fail fast on a bad address or a closed port, before a Client exists.
+
+    A Client that failed to connect still tries to close itself when collected, at exit, and
+    prints a traceback; a plain socket check first keeps the error to one line.
+    """
+    from distributed.comm import get_address_host_port
+
+    host, port = get_address_host_port(scheduler)
+    socket.create_connection((host, port), timeout=timeout_s).close()
 
 
 def gather(

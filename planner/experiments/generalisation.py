@@ -124,10 +124,13 @@ def totals_table(repro: Reproduction) -> list[str]:
     ]
     for algorithm in algorithms_of(repro):
         t = engine_totals(repro, algorithm)
+        timed = t["median_time_h"] == t["median_time_h"]  # nan: no layout had a success
+        time, multiple = ("-", "-")
+        if timed:
+            time, multiple = f"{t['median_time_h']:.3f}", f"{t['median_multiple']:.0f}x"
         lines.append(
             f"| {algorithm} | {t['pooled']:.1%} ({t['low']:.1%}-{t['high']:.1%}) "
-            f"| {t['at_99']:.0f} of {len(repro.scenarios)} | {t['worst']:.0%} "
-            f"| {t['median_time_h']:.3f} | {t['median_multiple']:.0f}x |"
+            f"| {t['at_99']:.0f} of {len(repro.scenarios)} | {t['worst']:.0%} | {time} | {multiple} |"
         )
     return lines
 

@@ -82,15 +82,15 @@ def gas_threshold_for(max_rate: float, diffusion: float, side: float) -> float:
 def _place(
     rng: np.random.Generator, area: Rect, count: int, spacing: float, margin: float
 ) -> np.ndarray | None:
-    """``count`` points at least ``spacing`` apart and ``margin`` inside; None if they do not fit."""
-    low = np.array([area.x_min + margin, area.y_min + margin])
-    high = np.array([area.x_max - margin, area.y_max - margin])
+    """``count`` points (0.1 m grid) ``spacing`` apart and ``margin`` inside; None if they do not fit."""
+    low = np.ceil(10 * (area.lower + margin)) / 10
+    high = np.floor(10 * (area.upper - margin)) / 10
     points: list[np.ndarray] = []
-    for candidate in rng.uniform(low, high, size=(64 * count, 2)):
+    for candidate in np.round(rng.uniform(low, high, size=(64 * count, 2)), 1):
         if all(np.hypot(*(candidate - p)) >= spacing for p in points):
-            points.append(candidate)
+            points.append(np.clip(candidate, low, high))
             if len(points) == count:
-                return np.round(np.array(points), 1)
+                return np.array(points)
     return None
 
 
@@ -120,10 +120,10 @@ def random_layout(
     robots = _robots(rng, rules, count)
     start = None
     if rng.random() < rules.corner_start:
-        w, h = rules.corner_fraction * sides
-        x0 = area.x_min if rng.random() < 0.5 else area.x_max - w
-        y0 = area.y_min if rng.random() < 0.5 else area.y_max - h
-        start = Rect(float(x0), float(x0 + w), float(y0), float(y0 + h))
+        w, h = np.round(rules.corner_fraction * sides, 1)
+        x = (area.x_min, area.x_min + w) if rng.random() < 0.5 else (area.x_max - w, area.x_max)
+        y = (area.y_min, area.y_min + h) if rng.random() < 0.5 else (area.y_max - h, area.y_max)
+        start = Rect(float(x[0]), float(x[1]), float(y[0]), float(y[1]))
     plume = PlumeModel(
         wind_speed=round(float(rng.uniform(*rules.wind_speed)), 2),
         wind_direction_deg=round(float(rng.uniform(0.0, 360.0)), 1),
