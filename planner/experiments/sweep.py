@@ -10,7 +10,9 @@ The recommendation is the cell with the lowest median search time among those wh
 meets ``min_success`` (0.99) by the chosen criterion: the point estimate (default: with 100
 trials the Wilson lower bound cannot reach 99% even at 100/100, it is 96.3%) or the Wilson 95%
 lower bound (needs about 400 trials). Without such a cell it is the most reliable one (highest
-Wilson lower bound, then shortest time), and says so.
+Wilson lower bound, then shortest time), and says so. Sweeping b changes what success means:
+the strict requirement asks each source be declared within b/2, so a larger b asks less (the
+printed recommendation says so).
 """
 
 from __future__ import annotations
@@ -284,11 +286,16 @@ def recommendation_text(sweep: Sweep, rec: Recommendation) -> str:
         if rec.met
         else f"no setting reached {rec.min_success:.0%} success ({measure}); the most reliable: {setting}"
     )
+    caveat = ""
+    if "territory_side" in rec.cell.setting:
+        caveat = (
+            "\n  note: b is also the accuracy asked (each source declared within b/2): a larger b asks less"
+        )
     return (
         f"{head}\n  success {s.successes}/{s.trials} = {s.success_rate:.1%} "
         f"(95% Wilson {low:.1%}-{high:.1%}), "
         f"median search time {time}{multiple}\n  rule: lowest median search time among the settings with "
-        f"success >= {rec.min_success:.0%} by the {measure}"
+        f"success >= {rec.min_success:.0%} by the {measure}{caveat}"
     )
 
 
@@ -359,24 +366,28 @@ def _grid(sweep: Sweep, value: Callable[[Cell], float | None]) -> Any:
 
 
 def _heatmap(
-    sweep: Sweep, grid: Any, title: str, fmt: str, cmap: str, path: Path, rec: Recommendation
+    sweep: Sweep,
+    grid: Any,
+    title: str,
+    fmt: str,
+    cmap: str,
+    path: Path,
+    rec: Recommendation,
+    limits: tuple[float, float] | None = None,
 ) -> None:
     from planner.experiments.paper import _pyplot
 
     plt = _pyplot()
     first, second = sweep.params
-    fig, ax = plt.subplots(figsize=(1.0 + 0.8 * len(second.values), 1.2 + 0.5 * len(first.values)))
-    image = ax.imshow(grid, origin="lower", cmap=cmap, aspect="auto")
+    fig, ax = plt.subplots(figsize=(max(5.0, 1.0 + 0.8 * len(second.values)), 1.6 + 0.5 * len(first.values)))
+    vmin, vmax = limits or (None, None)
+    image = ax.imshow(grid, origin="lower", cmap=cmap, aspect="auto", vmin=vmin, vmax=vmax)
     fig.colorbar(image, ax=ax)
     for i, j in itertools.product(range(grid.shape[0]), range(grid.shape[1])):
-        ax.text(
-            j,
-            i,
-            "-" if grid[i, j] != grid[i, j] else format(grid[i, j], fmt),
-            ha="center",
-            va="center",
-            fontsize=7,
-        )
+        value = grid[i, j]
+        shown = "-" if value != value else format(value, fmt)
+        dark = value == value and sum(image.cmap(image.norm(value))[:3]) < 1.5
+        ax.text(j, i, shown, ha="center", va="center", fontsize=7, color="white" if dark else "black")
     r = rec.cell.setting
     ax.add_patch(
         plt.Rectangle(
@@ -435,7 +446,9 @@ def write_plots(sweep: Sweep, rec: Recommendation, out: Path) -> list[Path]:
         return [out / "sweep.png"]
     success = _grid(sweep, lambda c: 100 * c.summary.success_rate)
     times = _grid(sweep, lambda c: c.summary.median_search_time_h)
-    _heatmap(sweep, success, "success % (strict requirement)", ".0f", "viridis", out / "success.png", rec)
+    _heatmap(
+        sweep, success, "success % (strict requirement)", ".0f", "viridis", out / "success.png", rec, (0, 100)
+    )
     _heatmap(
         sweep, times, "median search time h (successful trials)", ".3f", "magma_r", out / "time.png", rec
     )
