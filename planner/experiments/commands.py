@@ -77,10 +77,14 @@ def experiment_layouts(
     from planner.engine import ENGINES
 
     started = time.perf_counter()
+    load_start = os.getloadavg()[0]
     total = trials * count * len(ENGINES)
     with progress_bar(total, f"{count} random layouts") as advance:
         repro = run_layouts(count, trials, seed, jobs, scheduler, advance)
     wall = time.perf_counter() - started
+    load_end = os.getloadavg()[0]
+    load = f"The 1-minute load average was {load_start:.1f} at the start and {load_end:.1f} at the end."
+    note = f"{load} {note}".strip()
     where = _where(jobs, scheduler)
     out.parent.mkdir(parents=True, exist_ok=True)
     write_section(out, SECTION, layouts_markdown(repro, command, wall, where, note))

@@ -113,14 +113,17 @@ def engine_totals(repro: Reproduction, algorithm: str) -> dict[str, float]:
         "worst": min(s.success_rate for _, s in summaries),
         "median_time_h": statistics.median(times) if times else float("nan"),
         "median_multiple": statistics.median(multiples) if multiples else float("nan"),
+        "false": statistics.fmean(s.mean_false_declarations for _, s in summaries),
+        "missed": statistics.fmean(s.mean_missed_sources for _, s in summaries),
     }
 
 
 def totals_table(repro: Reproduction) -> list[str]:
     lines = [
         "| engine | all trials pooled (95% Wilson) | layouts with >= 99% | worst layout "
-        "| median of the layouts' median times h | median oracle multiple |",
-        "|---|---|---|---|---|---|",
+        "| median of the layouts' median times h | median oracle multiple | false decl. / trial "
+        "| missed sources / trial |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for algorithm in algorithms_of(repro):
         t = engine_totals(repro, algorithm)
@@ -130,8 +133,45 @@ def totals_table(repro: Reproduction) -> list[str]:
             time, multiple = f"{t['median_time_h']:.3f}", f"{t['median_multiple']:.0f}x"
         lines.append(
             f"| {algorithm} | {t['pooled']:.1%} ({t['low']:.1%}-{t['high']:.1%}) "
-            f"| {t['at_99']:.0f} of {len(repro.scenarios)} | {t['worst']:.0%} | {time} | {multiple} |"
+            f"| {t['at_99']:.0f} of {len(repro.scenarios)} | {t['worst']:.0%} | {time} | {multiple} "
+            f"| {t['false']:.2f} | {t['missed']:.2f} |"
         )
+    return lines
+
+
+def _worst(repro: Reproduction, algorithm: str) -> str:
+    scenario = min(repro.scenarios, key=lambda sc: repro.cell(sc.key, algorithm).summary.success_rate)
+    s, m = repro.cell(scenario.key, algorithm).summary, scenario.mission
+    assert m.simulation is not None
+    return (
+        f"layout {scenario.label} ({m.area.width:.0f} x {m.area.height:.0f} m, "
+        f"{len(m.simulation.sources)} sources, {m.swarm.robots} robots) at {s.success_rate:.0%}, with "
+        f"{s.mean_missed_sources:.2f} missed sources and {s.mean_false_declarations:.2f} false "
+        "declarations per trial"
+    )
+
+
+def reading(repro: Reproduction) -> list[str]:
+    """What the tables say, in numbers computed from them, and what they do not."""
+    lines = []
+    for algorithm in algorithms_of(repro):
+        t = engine_totals(repro, algorithm)
+        rule = "its one-source requirement" if algorithm == "classical" else "the strict requirement"
+        lines.append(
+            f"- **{algorithm}** meets {rule} in {t['pooled']:.1%} of all trials "
+            f"({t['low']:.1%}-{t['high']:.1%}), in at least 99% of trials on {t['at_99']:.0f} of "
+            f"{len(repro.scenarios)} layouts; the worst is {_worst(repro, algorithm)}."
+        )
+    lines += [
+        "- The site rules make b grow with the site (up to 12 m), so the accuracy asked (b/2) is",
+        "  coarser on big sites than on the paper's; the budget grows with the area, and a CSA trial",
+        "  that fails flies to it. The classical CSA's missed and false counts are against the",
+        "  largest source only (its requirement).",
+        f"- GSO's cap ({GSO_MAX_GENERATIONS} generations of 1 m steps) and its 10 m sensing range were",
+        "  set on the paper's 50 m site and not re-tuned here: on most of these sites its swarm is",
+        "  sparser than its sensing range and a glowworm can move at most 150 m, so its figures say",
+        "  more about those settings than about GSO at its best.",
+    ]
     return lines
 
 
@@ -171,5 +211,9 @@ def layouts_markdown(repro: Reproduction, command: str, wall_s: float, where: st
         "### Over all layouts",
         "",
         *totals_table(repro),
+        "",
+        "### Reading",
+        "",
+        *reading(repro),
     ]
     return "\n".join(out) + "\n"
