@@ -77,6 +77,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="stop each trial when the requirement is met (the paper's rule, default) or only by the "
         "mission's own stop rules (budget, stall), scoring what it declared at the end",
     )
+    simulate.add_argument(
+        "--scheduler", metavar="ADDRESS", help="run the trials on this Dask cluster (tcp://host:8786)"
+    )
     simulate.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
     simulate.set_defaults(handler=_simulate)
 
@@ -363,8 +366,18 @@ def _simulate(args: argparse.Namespace, mission: Mission) -> int:
         print(f"{args.mission}: no [simulation] block: nothing to simulate", file=sys.stderr)
         return 2
     mission = with_algorithm(mission, args.algorithm)
-    with progress_bar(args.trials, algorithm_label(mission.algorithm.name), enabled=not args.json) as advance:
-        results = run_trials(mission, args.trials, args.seed, args.jobs, args.stop, advance)
+    from planner.experiments.executor import ExecutorError
+
+    try:
+        with progress_bar(
+            args.trials, algorithm_label(mission.algorithm.name), enabled=not args.json
+        ) as advance:
+            results = run_trials(
+                mission, args.trials, args.seed, args.jobs, args.stop, advance, args.scheduler
+            )
+    except ExecutorError as exc:
+        print(f"planner simulate: error: {exc}", file=sys.stderr)
+        return 2
     summary = summarise(mission.algorithm.name, results)
     if args.json:
         print(json.dumps({"mission": args.mission, "seed": args.seed, **summary.to_dict()}))
