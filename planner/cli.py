@@ -253,6 +253,8 @@ def _run(args: argparse.Namespace, mission: Mission) -> int:
         write_result(args.result, data)
     if result.stopped_by == "interrupted":
         return 130
+    if result.stopped_by == "terminated":
+        return 143
     return 1 if result.stopped_by.startswith("error") else 0
 
 

@@ -9,11 +9,13 @@ from __future__ import annotations
 import json
 import queue
 import re
+import signal
 import subprocess
 import sys
 import tempfile
 import threading
 import time
+import traceback
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -73,6 +75,9 @@ class FieldResult:
             "search_time_s": None if outcome is None else outcome.search_time_s,
             "distance_m": None if outcome is None else outcome.distance_m,
             "samples": self.engine.samples,
+            "rejected_readings": self.engine.rejected_readings,
+            "vehicles_sent_home": sorted(self.fleet.retired),
+            "ground_station": self.fleet.counters(),
         }
         if mission.simulation is not None:
             plume = Plume(mission.simulation.sources, mission.simulation.plume)
@@ -186,29 +191,64 @@ def fly(
     if log is not None:
         events, observer = _logged(log, engine, events, observer)
     fleet = MavlinkFleet(
-        links, mission.site.origin, mission.flight, mission.ground_station, mission.swarm.speed, events
+        links,
+        mission.site.origin,
+        mission.flight,
+        mission.ground_station,
+        mission.swarm.speed,
+        events,
+        area=mission.area,
     )
     if log is not None:
         for sysid, link in fleet.links.items():
             link.sysid, link.tap = sysid, log.tap
     outcome, stopped_by = None, "error"
     try:
-        fleet.connect()
-        fleet.prepare()
-        outcome = run_mission(engine, fleet, mission.stop, observer=observer)
-        stopped_by = outcome.stop_reason.value
+        with _sigterm_as_interrupt():
+            fleet.connect()
+            fleet.prepare()
+            outcome = run_mission(engine, fleet, mission.stop, observer=observer)
+            stopped_by = outcome.stop_reason.value
+    except Terminated:
+        stopped_by = "terminated"
+        events("terminated (SIGTERM): bringing the vehicles home")
     except KeyboardInterrupt:
         stopped_by = "interrupted"
         events("interrupted: bringing the vehicles home")
     except FleetError as exc:
         stopped_by = f"error: {exc}"
         events(f"error: {exc}")
+    except Exception as exc:  # a fault in the planner itself must not leave vehicles in the air
+        stopped_by = f"error: {type(exc).__name__}: {exc}"
+        events(f"fatal error, bringing the vehicles home: {traceback.format_exc(limit=8)}")
     finally:
         fleet.close()
     result = FieldResult(outcome, engine, fleet, stopped_by)
+    events(f"ground station counters: {json.dumps(fleet.counters())}")
     if log is not None:
         log.result(result.to_dict(mission))
     return result
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread like a Ctrl-C so the same path brings the vehicles home."""
+
+
+@contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    """While the mission flies, SIGTERM raises Terminated (only the main thread can take signals)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: object) -> None:
+        raise Terminated
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def _logged(

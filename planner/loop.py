@@ -24,6 +24,7 @@ class StopReason(StrEnum):
     MAX_GENERATIONS = "generation limit"
     AREA_EXHAUSTED = "territories cover the whole area"
     NO_ROBOTS = "no robots left"
+    TOO_FEW = "fewer robots left than n_hat: no territory can be declared"
 
 
 @dataclass(frozen=True)
@@ -64,9 +65,13 @@ def run_mission(
     search_time = deploy_time = distance = 0.0
     last_progress, progress_mark = 0, _progress_mark(engine)
     reason = StopReason.MAX_GENERATIONS
+    needed = robots_needed(engine)
     while engine.generation < stop.max_generations:
         if not engine.active_ids:
             reason = StopReason.NO_ROBOTS
+            break
+        if len(engine.active_ids) < needed:
+            reason = StopReason.TOO_FEW
             break
         try:
             targets = engine.ask()
@@ -102,6 +107,17 @@ def run_mission(
             reason = StopReason.STALL
             break
     return MissionOutcome(reason, engine.generation, search_time, deploy_time, distance, engine.samples)
+
+
+def robots_needed(engine: ClassicalCSA) -> int:
+    """Fewest robots the search can still succeed with: a territory needs n_hat robots in it.
+
+    Below that the mission ends cleanly (every vehicle home) rather than flying a search that can
+    declare nothing new; the classical CSA, which declares no territories, needs one robot.
+    """
+    if getattr(engine, "territories", None) is None:
+        return 1
+    return int(engine.config.n_hat)
 
 
 def _progress_mark(engine: ClassicalCSA) -> object:

@@ -41,6 +41,10 @@ def links_to(mock, count):
 
 
 def test_closed_loop_declares_what_the_in_process_simulation_declares(mission, mock):
+    import dataclasses
+
+    # the in-process simulation's robots are points: no separation, so none here for the comparison
+    mission = dataclasses.replace(mission, flight=dataclasses.replace(mission.flight, min_separation=0.0))
     events: list[str] = []
     result = fly(mission, links_to(mock, mission.swarm.robots), seed=1, events=events.append)
     data = result.to_dict(mission)

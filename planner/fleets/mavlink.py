@@ -19,21 +19,33 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from planner.engine.cuckoo import Targets
+from planner.engine.geometry import Rect
 from planner.fleets.base import FlightReport
 from planner.mavlink import protocol
 from planner.mavlink.link import Link, wait_readable
 from planner.mavlink.vehicle import VehicleTracker
 from planner.mission.geo import GeoPoint, to_geodetic, to_local
 from planner.mission.schema import Flight, GroundStation, VehicleLink
+from planner.safety import Fence, separate
 
 CONFIRM_TOLERANCE_M = 0.3
 RESEND_S = 1.0
 """Re-send an unconfirmed target or an unanswered command after this many simulated seconds."""
 ARM_RETRY_S = 2.0
 POLL_WALL_S = 0.02
+MOST_LOST = 0.5
+"""Losing the link to more than this fraction of the vehicles at once ends the mission (all home)."""
+RETIRING_MODES = (protocol.RTL, protocol.LAND)
+"""Modes a vehicle takes by itself (battery or radio failsafe, a pilot) that take it out of the search."""
 
 
 _ACCEPTABLE = (protocol.mav.MAV_RESULT_ACCEPTED, protocol.mav.MAV_RESULT_IN_PROGRESS)
+
+
+def _mode_name(custom_mode: int | None) -> str:
+    return {protocol.RTL: "RTL", protocol.LAND: "LAND", protocol.GUIDED: "GUIDED"}.get(
+        custom_mode or 0, f"mode {custom_mode}"
+    )
 
 
 def _enum_name(enum: str, value: int) -> str:
@@ -43,6 +55,10 @@ def _enum_name(enum: str, value: int) -> str:
 
 class FleetError(RuntimeError):
     """The fleet cannot start the mission (a vehicle never answered, never armed, ...)."""
+
+
+class MostVehiclesLost(FleetError):
+    """The ground station lost the link to most vehicles: the mission ends, the reachable go home."""
 
 
 @dataclass
@@ -82,6 +98,7 @@ class MavlinkFleet:
         ground_station: GroundStation,
         speed_m_s: float,
         events: Callable[[str], None] | None = None,
+        area: Rect | None = None,
     ) -> None:
         self.origin = origin
         self.flight = flight
@@ -95,9 +112,24 @@ class MavlinkFleet:
         except Exception:
             self._close_links()
             raise
-        self.trackers = {s: VehicleTracker(s, flight.gas_message) for s in self.links}
+        for sysid, link in self.links.items():
+            if link.peer is not None:
+                link.peer.sysid = sysid
+        self.trackers = {s: VehicleTracker(s, flight.gas_message, flight.max_gas_reading) for s in self.links}
+        self.layer = {s: k % flight.layers for k, s in enumerate(self.links)}
         self.altitude = {s: flight.layer_altitude(k) for k, s in enumerate(self.links)}
+        unbounded = Rect(-math.inf, math.inf, -math.inf, math.inf)
+        self.fence = Fence(area or unbounded, flight.min_altitude, flight.max_altitude)
+        self.counts = dict.fromkeys(
+            ("targets_sent", "targets_resent", "targets_confirmed", "targets_unconfirmed"), 0
+        )
+        self.counts.update(fence_adjusted=0, separation_moved=0)
         self.lost: set[int] = set()
+        self.retired: set[int] = set()
+        self._sent_home: dict[int, float] = {}
+        """Vehicles we sent home for a low battery, and when the RTL was last sent (simulated s)."""
+        self._homing_all = False
+        """Vehicles sent home for a low battery or gone into RTL/LAND by themselves: out for good."""
         self.ever_lost: set[int] = set()
         self._rejoined: set[int] = set()
         self._refusals: dict[int, list[protocol.Message]] = {}
@@ -110,7 +142,25 @@ class MavlinkFleet:
 
     @property
     def active(self) -> list[int]:
+        return [s for s in self.links if s not in self.lost and s not in self.retired]
+
+    @property
+    def reachable(self) -> list[int]:
+        """Vehicles still heard, in the search or on their way home."""
         return [s for s in self.links if s not in self.lost]
+
+    def counters(self) -> dict[str, int]:
+        """What was ignored, rejected or adjusted at the ground station, for the summary and the log."""
+        links, trackers = self.links.values(), self.trackers.values()
+        return {
+            "frames_received": sum(t.received for t in trackers),
+            "frames_sent": sum(link.sent for link in links),
+            "bad_data": sum(link.bad for link in links),
+            "foreign_system_ids": sum(t.foreign for t in trackers),
+            "other_address": sum(link.peer.rejected for link in links if link.peer is not None),
+            "rejected_gas_readings": sum(t.rejected_gas for t in trackers),
+            **self.counts,
+        }
 
     def _send(self, sysid: int, msg: protocol.Message) -> None:
         self.links[sysid].send(msg)
@@ -144,6 +194,32 @@ class MavlinkFleet:
             for link in self.links.values():
                 link.send(protocol.heartbeat())
         self._check_lost(wall)
+        self._check_retiring()
+
+    def _check_retiring(self) -> None:
+        """Low battery: send it home; RTL/LAND taken by itself: let it go. Either leaves the search."""
+        for sysid, sent in self._sent_home.items():  # until the vehicle shows RTL (links lose packets)
+            t = self.trackers[sysid]
+            if t.armed and t.custom_mode != protocol.RTL and self.sim_now(sysid) - sent >= RESEND_S:
+                self._sent_home[sysid] = self.sim_now(sysid)
+                self._send(sysid, protocol.set_mode(sysid, protocol.RTL))
+        if self._homing_all:
+            return
+        for sysid in self.active:
+            t = self.trackers[sysid]
+            if not t.armed:
+                continue
+            low = t.battery_remaining is not None and t.battery_remaining <= self.gs.low_battery_percent
+            if low:
+                self.retired.add(sysid)
+                level = t.battery_remaining
+                self.events(f"vehicle {sysid}: battery at {level}%, sent home (RTL), left the search")
+                self._sent_home[sysid] = self.sim_now(sysid)
+                self._send(sysid, protocol.set_mode(sysid, protocol.RTL))
+            elif t.custom_mode in RETIRING_MODES:
+                self.retired.add(sysid)
+                mode = _mode_name(t.custom_mode)
+                self.events(f"vehicle {sysid}: switched to {mode} by itself, left the search")
 
     def _update_rate(self, sysid: int, wall: float, sim: float) -> None:
         anchor = self._rate_anchor.setdefault(sysid, (wall, sim))
@@ -165,6 +241,8 @@ class MavlinkFleet:
 
     def _check_lost(self, wall: float) -> None:
         for sysid, tracker in self.trackers.items():
+            if sysid in self.retired:
+                continue
             heard = tracker.last_heartbeat_wall
             # The timeout is in the vehicle's seconds; never less than three of its heartbeat
             # intervals, which a sped-up simulator may stretch beyond one simulated second.
@@ -200,7 +278,7 @@ class MavlinkFleet:
         return True
 
     def fleet_clock(self) -> float:
-        return max((self.sim_now(s) for s in self.active), default=0.0)
+        return max((self.sim_now(s) for s in self.reachable), default=0.0)
 
     def _last_text(self, sysid: int) -> str:
         texts = self.trackers[sysid].status_texts
@@ -302,11 +380,13 @@ class MavlinkFleet:
         sim_timeout: float,
         each: Callable[[], None] | None = None,
         retry_s: float = RESEND_S,
+        targets: Callable[[], list[int]] | None = None,
     ) -> None:
         last: dict[int, float] = {}
+        which = targets or (lambda: self.active)
 
         def step() -> None:
-            for sysid in self.active:
+            for sysid in which():
                 if (
                     not ok(self.trackers[sysid])
                     and self.sim_now(sysid) - last.get(sysid, -math.inf) >= retry_s
@@ -317,8 +397,8 @@ class MavlinkFleet:
                 each()
 
         step()
-        if not self._wait(lambda: all(ok(self.trackers[s]) for s in self.active), sim_timeout, step):
-            failed = [s for s in self.active if not ok(self.trackers[s])]
+        if not self._wait(lambda: all(ok(self.trackers[s]) for s in which()), sim_timeout, step):
+            failed = [s for s in which() if not ok(self.trackers[s])]
             reasons = "; ".join(f"{s}: {self._last_text(s)}" for s in failed[:5])
             raise FleetError(
                 f"could not {what} vehicle(s) {failed[:10]} within {sim_timeout:g} s ({reasons})"
@@ -327,32 +407,36 @@ class MavlinkFleet:
     # -- one generation --------------------------------------------------------------------------
 
     def fly_to(self, targets: Targets) -> FlightReport:
-        positions = np.asarray(targets.positions, dtype=float)
+        self._check_most_lost()
+        ids = [rid for rid in targets.robot_ids if rid in self.links and rid in self.active]
+        rows = [k for k, rid in enumerate(targets.robot_ids) if rid in ids]
+        positions, altitudes = self.safe_targets(ids, np.asarray(targets.positions, dtype=float)[rows])
         lat, lon, _ = to_geodetic(self.origin, positions[:, 0], positions[:, 1], 0.0)
         flights: dict[int, _Flight] = {}
-        for k, rid in enumerate(targets.robot_ids):
-            if rid in self.lost or rid not in self.links:
-                continue
-            goal = (float(lat[k]), float(lon[k]), self.altitude[rid])
+        for k, rid in enumerate(ids):
+            goal = (float(lat[k]), float(lon[k]), float(altitudes[k]))
             now = self.sim_now(rid)
             flights[rid] = _Flight(
                 goal, (float(positions[k, 0]), float(positions[k, 1])), now, self.local_position(rid), now
             )
             self._send_target(rid, goal)
+        self.counts["targets_sent"] += len(flights)
         flight = self.flight
         longest = flight.arrival_timeout_s + flight.dwell_s + 30.0
 
         def step() -> None:
             for rid, f in flights.items():
-                if rid in self.lost or f.done_s is not None:
+                if rid in self.lost or rid in self.retired or f.done_s is not None:
                     continue
                 t = self.trackers[rid]
                 now = t.time_s or 0.0
                 if not f.confirmed:
                     if t.target is not None and _close(t.target, f.goal, self.origin):
                         f.confirmed = True
+                        self.counts["targets_confirmed"] += 1
                     elif self.sim_now(rid) - f.sent_s >= RESEND_S:
                         f.sent_s = self.sim_now(rid)
+                        self.counts["targets_resent"] += 1
                         self._send_target(rid, f.goal)
                 if f.arrived_s is None:
                     here = self.local_position(rid)
@@ -368,14 +452,16 @@ class MavlinkFleet:
                     f.done_s = now
 
         def finished() -> bool:
-            return all(f.done_s is not None or rid in self.lost for rid, f in flights.items())
+            return all(f.done_s is not None or rid not in self.active for rid, f in flights.items())
 
         if not self._wait(finished, longest, step):
             for rid, f in flights.items():
-                if f.done_s is None and rid not in self.lost:
+                if f.done_s is None and rid in self.active:
                     what = "no confirmed target" if not f.confirmed else "no gas readings on station"
                     self.events(f"vehicle {rid}: left out of generation {targets.generation} ({what})")
-        done = [rid for rid, f in flights.items() if f.done_s is not None and rid not in self.lost]
+        self.counts["targets_unconfirmed"] += sum(not f.confirmed for f in flights.values())
+        self._check_most_lost()
+        done = [rid for rid, f in flights.items() if f.done_s is not None and rid in self.active]
         report_pos = np.array([self.local_position(rid) for rid in done], dtype=float).reshape(-1, 2)
         readings = np.array(
             [
@@ -392,6 +478,27 @@ class MavlinkFleet:
         self._rejoined.clear()
         return FlightReport(tuple(done), report_pos, readings, distances, float(elapsed), rejoined)
 
+    def safe_targets(self, ids: Sequence[int], positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The engine's targets for ``ids`` made safe: inside the fence, apart within each layer."""
+        here = np.array([self._position_or_nan(rid) for rid in ids], dtype=float).reshape(-1, 2)
+        altitudes = np.array([self.altitude[rid] for rid in ids], dtype=float)
+        fenced = self.fence.apply(positions.reshape(-1, 2), altitudes, here)
+        layers = np.array([self.layer[rid] for rid in ids], dtype=int)
+        apart, moved = separate(fenced.positions, layers, self.fence.area, self.flight.min_separation)
+        self.counts["fence_adjusted"] += fenced.adjusted
+        self.counts["separation_moved"] += moved
+        return apart, fenced.altitudes
+
+    def _position_or_nan(self, sysid: int) -> tuple[float, float]:
+        return self.local_position(sysid) if self.trackers[sysid].has_position else (math.nan, math.nan)
+
+    def _check_most_lost(self) -> None:
+        if len(self.lost) > MOST_LOST * len(self.links):
+            raise MostVehiclesLost(
+                f"lost the link to {len(self.lost)} of {len(self.links)} vehicles "
+                f"({sorted(self.lost)[:10]}): ending the mission"
+            )
+
     def _send_target(self, sysid: int, goal: tuple[float, float, float]) -> None:
         time_ms = int((self.trackers[sysid].time_s or 0.0) * 1000)
         self._send(sysid, protocol.position_target(sysid, time_ms, *goal))
@@ -400,18 +507,22 @@ class MavlinkFleet:
 
     def close(self, land_timeout_s: float = 600.0) -> None:
         """Send every reachable vehicle home (RTL), wait until each has landed and disarmed."""
+        self._homing_all = True
         try:
-            reachable = [s for s in self.active if self.trackers[s].armed]
+            reachable = [s for s in self.reachable if self.trackers[s].armed]
             if reachable:
                 self.events(f"returning {len(reachable)} vehicle(s) to launch")
                 try:
                     self._command_until(
                         "return",
                         lambda s: protocol.set_mode(s, protocol.RTL),
-                        lambda t: not t.armed or t.custom_mode == protocol.RTL,
+                        lambda t: not t.armed or t.custom_mode in RETIRING_MODES,
                         30.0,
+                        targets=lambda: self.reachable,
                     )
-                    self._wait(lambda: all(not self.trackers[s].armed for s in self.active), land_timeout_s)
+                    self._wait(
+                        lambda: all(not self.trackers[s].armed for s in self.reachable), land_timeout_s
+                    )
                 except FleetError as exc:
                     self.events(str(exc))
         finally:

@@ -9,6 +9,7 @@ from collections.abc import Callable, Iterable
 
 from pymavlink import mavutil
 
+from planner.mavlink.peer import pin_peer
 from planner.mavlink.protocol import GCS_COMPONENT, Message
 
 MAX_MESSAGES_PER_POLL = 500
@@ -40,6 +41,8 @@ class Link:
             raise LinkError(f"cannot open {connection!r}: {exc}") from None
         self.sent = 0
         self.bad = 0
+        self.peer = pin_peer(self.conn)
+        """Drops datagrams from any address but the vehicle's (planner/mavlink/peer.py)."""
 
     def send(self, msg: Message) -> None:
         try:
@@ -63,6 +66,8 @@ class Link:
             if msg.get_type() == "BAD_DATA":
                 self.bad += 1
                 continue
+            if self.peer is not None:
+                self.peer.seen(msg)
             if self.tap is not None:
                 self.tap("in", self.sysid, bytes(msg.get_msgbuf()), time.time())
             out.append(msg)

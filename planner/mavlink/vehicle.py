@@ -6,6 +6,7 @@ The caller passes the wall-clock time of reception; simulated time is the vehicl
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 from planner.mavlink.protocol import GUIDED, Message, mav
@@ -21,6 +22,8 @@ class GasSample:
 class VehicleTracker:
     sysid: int
     gas_name: str = "GAS"
+    max_gas: float = math.inf
+    """Readings above this (or negative, NaN, infinite) are implausible: counted, never kept."""
     last_heard_wall: float | None = None
     last_heartbeat_wall: float | None = None
     heartbeat_gap_wall: float | None = None
@@ -41,8 +44,11 @@ class VehicleTracker:
     acks: dict[int, int] = field(default_factory=dict)
     """Latest COMMAND_ACK result per command id."""
     status_texts: list[str] = field(default_factory=list)
+    battery_remaining: int | None = None
+    """SYS_STATUS battery_remaining, percent (None until reported or when the autopilot sends -1)."""
     received: int = 0
     foreign: int = 0
+    rejected_gas: int = 0
 
     def handle(self, msg: Message, wall: float) -> None:
         if msg.get_srcSystem() != self.sysid:
@@ -76,8 +82,14 @@ class VehicleTracker:
             )
         elif kind == "NAMED_VALUE_FLOAT":
             if _name(msg.name) == self.gas_name:
-                self.gas.append(GasSample(msg.time_boot_ms / 1000.0, float(msg.value)))
+                value = float(msg.value)
+                if not 0.0 <= value <= self.max_gas:  # False for NaN as well
+                    self.rejected_gas += 1
+                    return
+                self.gas.append(GasSample(msg.time_boot_ms / 1000.0, value))
                 del self.gas[:-256]
+        elif kind == "SYS_STATUS":
+            self.battery_remaining = msg.battery_remaining if msg.battery_remaining >= 0 else None
         elif kind == "COMMAND_ACK":
             self.acks[msg.command] = msg.result
         elif kind == "STATUSTEXT":

@@ -76,6 +76,13 @@ class Flight:
     """Gas samples averaged into one reading (taken during the dwell)."""
     gas_message: Annotated[str, Len(1, 10)] = "GAS"
     """NAMED_VALUE_FLOAT name of the gas reading."""
+    max_gas_reading: Annotated[float, Gt(0)] = 1e6
+    """Largest plausible reading; above it (or negative, NaN, infinite) a reading is rejected and
+    counted by the ground station, never given to the engine."""
+    min_separation: Annotated[float, Ge(0), Le(100)] = 1.0
+    """Least horizontal distance, metres, between the targets of two vehicles in one altitude layer
+    (0: off). 1 m keeps two copters' rotors apart with a GPS error of a few decimetres while
+    leaving the search's b x b territories (6 m in the paper) room for n-hat vehicles per layer."""
 
     def __post_init__(self) -> None:
         top = self.altitude + (self.layers - 1) * self.layer_separation
@@ -130,6 +137,8 @@ class GroundStation:
     """How long arming is retried while the autopilot refuses (simulated seconds)."""
     connect_timeout_s: Annotated[float, Gt(0)] = 60.0
     """How long to wait for every vehicle's first heartbeat, wall-clock seconds."""
+    low_battery_percent: Annotated[int, Ge(0), Le(100)] = 20
+    """A vehicle whose SYS_STATUS battery_remaining falls to this is sent home and leaves the search."""
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,72 @@
+"""Horizontal separation between vehicles that share an altitude layer. Pure and deterministic.
+
+Vehicles are placed in the order given (the ground station passes them in system-id order). A
+target closer than ``min_distance`` to one already placed in its layer is moved to the nearest
+point found that is clear of every placed target and inside the area: first on circles just
+outside the conflicting targets, and if none of those is clear, on a grid of pitch
+``min_distance`` over the area (always enough points when the area can hold the layer: an open
+disc of radius d covers at most four points of a grid of pitch d). Targets with no conflict are
+not touched, so the adjustment is as small as this search can make it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from planner.engine.geometry import FloatArray, Rect
+
+_ANGLES = 48
+_MARGIN = 1e-6
+"""Candidates sit this far (relative) beyond the separation, so rounding cannot undo it."""
+
+
+def separate(
+    positions: FloatArray, layers: np.ndarray, area: Rect, min_distance: float
+) -> tuple[FloatArray, int]:
+    """Targets (N, 2) moved apart within each layer; returns them and how many were moved."""
+    pos = np.array(positions, dtype=float).reshape(-1, 2)
+    layer = np.asarray(layers).reshape(-1)
+    if min_distance <= 0 or len(pos) < 2:
+        return pos, 0
+    moved = 0
+    for value in np.unique(layer):
+        members = np.flatnonzero(layer == value)
+        placed: list[np.ndarray] = []
+        for k in members:
+            point = pos[k]
+            if placed and _too_close(point[None], np.array(placed), min_distance)[0]:
+                pos[k] = _nearest_clear(point, np.array(placed), area, min_distance)
+                moved += 1
+            placed.append(pos[k])
+    return pos, moved
+
+
+def _too_close(points: np.ndarray, placed: np.ndarray, d: float) -> np.ndarray:
+    gaps = np.linalg.norm(points[:, None, :] - placed[None, :, :], axis=-1)
+    return (gaps < d).any(axis=1)
+
+
+def _nearest_clear(point: np.ndarray, placed: np.ndarray, area: Rect, d: float) -> np.ndarray:
+    r = d * (1.0 + _MARGIN)
+    conflicts = placed[np.linalg.norm(placed - point, axis=1) < d]
+    theta = np.linspace(0.0, 2.0 * np.pi, _ANGLES, endpoint=False)
+    ring = np.stack([np.cos(theta), np.sin(theta)], axis=1) * r
+    candidates = (conflicts[:, None, :] + ring[None, :, :]).reshape(-1, 2)
+    best = _closest_valid(point, candidates, placed, area, d)
+    if best is not None:
+        return best
+    xs = np.arange(area.x_min, area.x_max + 1e-9, r)
+    ys = np.arange(area.y_min, area.y_max + 1e-9, r)
+    grid = np.stack(np.meshgrid(xs, ys), axis=-1).reshape(-1, 2)
+    best = _closest_valid(point, grid, placed, area, d)
+    return point if best is None else best  # an area too small for its layer: leave it
+
+
+def _closest_valid(
+    point: np.ndarray, candidates: np.ndarray, placed: np.ndarray, area: Rect, d: float
+) -> np.ndarray | None:
+    ok = area.contains(candidates) & ~_too_close(candidates, placed, d)
+    if not ok.any():
+        return None
+    valid = candidates[ok]
+    return valid[np.argmin(np.linalg.norm(valid - point, axis=1))]
