@@ -93,9 +93,15 @@ class Faults:
     """Extra latency each way, simulated seconds."""
     duplicate: float = 0.0
     """Fraction of outgoing messages sent twice."""
+    reorder: float = 0.0
+    """Fraction of messages, each way, held back ``reorder_s`` longer so later ones overtake them."""
+    reorder_s: float = 0.5
+    """How long a reordered message is held back, simulated seconds."""
 
     def __post_init__(self) -> None:
-        for name in ("drop_in", "drop_out", "duplicate"):
+        if self.reorder_s < 0:
+            raise ValueError(f"fault reorder_s must be at least 0, got {self.reorder_s}")
+        for name in ("drop_in", "drop_out", "duplicate", "reorder"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"fault {name} must be a fraction in [0, 1], got {getattr(self, name)}")
         if self.delay_s < 0:
@@ -109,6 +115,7 @@ class LinkStats:
     dropped_out: int = 0
     dropped_in: int = 0
     duplicated: int = 0
+    reordered: int = 0
     bad: int = 0
 
 
@@ -186,8 +193,9 @@ class Link:
             copies = 2 if f.duplicate and self.rng.random() < f.duplicate else 1
             self.stats.duplicated += copies - 1
             for _ in range(copies):
-                if f.delay_s > 0:
-                    self._queue(now_s + f.delay_s, "out", data)
+                late = self._held(f)
+                if f.delay_s + late > 0:
+                    self._queue(now_s + f.delay_s + late, "out", data)
                 else:
                     self._write(data, now_s)
 
@@ -210,6 +218,13 @@ class Link:
             if self._client is not None and self.spec.kind == "tcpin":
                 self._drop_client()
             # udpout to a port nobody listens on yet: ICMP refused, like any UDP sender
+
+    def _held(self, f: Faults) -> float:
+        """Extra hold for a message picked for reordering (0 for the others)."""
+        if f.reorder and self.rng.random() < f.reorder:
+            self.stats.reordered += 1
+            return f.reorder_s
+        return 0.0
 
     def _queue(self, due: float, direction: str, item: object) -> None:
         self._seq += 1
@@ -250,8 +265,9 @@ class Link:
                     self.stats.dropped_in += 1
                     continue
                 self.stats.received += 1
-                if f.delay_s > 0:
-                    self._queue(now_s + f.delay_s, "in", msg)
+                late = self._held(f)
+                if f.delay_s + late > 0:
+                    self._queue(now_s + f.delay_s + late, "in", msg)
                 else:
                     out.append(msg)
         return out

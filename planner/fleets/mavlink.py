@@ -24,9 +24,9 @@ from planner.fleets.base import FlightReport
 from planner.mavlink import protocol
 from planner.mavlink.link import Link, wait_readable
 from planner.mavlink.vehicle import VehicleTracker
-from planner.mission.geo import GeoPoint, to_geodetic, to_local
+from planner.mission.geo import GeoPoint, to_local
 from planner.mission.schema import Flight, GroundStation, VehicleLink
-from planner.safety import Fence, separate
+from planner.safety import Fence, encode_inside, make_safe
 
 CONFIRM_TOLERANCE_M = 0.3
 RESEND_S = 1.0
@@ -411,10 +411,10 @@ class MavlinkFleet:
         ids = [rid for rid in targets.robot_ids if rid in self.links and rid in self.active]
         rows = [k for k, rid in enumerate(targets.robot_ids) if rid in ids]
         positions, altitudes = self.safe_targets(ids, np.asarray(targets.positions, dtype=float)[rows])
-        lat, lon, _ = to_geodetic(self.origin, positions[:, 0], positions[:, 1], 0.0)
+        lat, lon = encode_inside(self.fence, self.origin, positions)
         flights: dict[int, _Flight] = {}
         for k, rid in enumerate(ids):
-            goal = (float(lat[k]), float(lon[k]), float(altitudes[k]))
+            goal = (int(lat[k]) / 1e7, int(lon[k]) / 1e7, float(altitudes[k]))
             now = self.sim_now(rid)
             flights[rid] = _Flight(
                 goal, (float(positions[k, 0]), float(positions[k, 1])), now, self.local_position(rid), now
@@ -482,12 +482,11 @@ class MavlinkFleet:
         """The engine's targets for ``ids`` made safe: inside the fence, apart within each layer."""
         here = np.array([self._position_or_nan(rid) for rid in ids], dtype=float).reshape(-1, 2)
         altitudes = np.array([self.altitude[rid] for rid in ids], dtype=float)
-        fenced = self.fence.apply(positions.reshape(-1, 2), altitudes, here)
         layers = np.array([self.layer[rid] for rid in ids], dtype=int)
-        apart, moved = separate(fenced.positions, layers, self.fence.area, self.flight.min_separation)
-        self.counts["fence_adjusted"] += fenced.adjusted
-        self.counts["separation_moved"] += moved
-        return apart, fenced.altitudes
+        safe = make_safe(self.fence, positions, altitudes, here, layers, self.flight.min_separation)
+        self.counts["fence_adjusted"] += safe.fence_adjusted
+        self.counts["separation_moved"] += safe.separation_moved
+        return safe.positions, safe.altitudes
 
     def _position_or_nan(self, sysid: int) -> tuple[float, float]:
         return self.local_position(sysid) if self.trackers[sysid].has_position else (math.nan, math.nan)

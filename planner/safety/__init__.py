@@ -1,6 +1,38 @@
 """Pure checks every target passes before the ground station sends it (no I/O, no clock)."""
 
-from planner.safety.geofence import Fence, FenceResult
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from planner.engine.geometry import FloatArray
+from planner.safety.geofence import Fence, FenceResult, encode_inside
 from planner.safety.separation import separate
 
-__all__ = ["Fence", "FenceResult", "separate"]
+
+@dataclass(frozen=True)
+class SafeTargets:
+    positions: FloatArray
+    """(N, 2) local metres: inside the fence, apart within each layer."""
+    altitudes: FloatArray
+    fence_adjusted: int
+    separation_moved: int
+
+
+def make_safe(
+    fence: Fence,
+    positions: FloatArray,
+    altitudes: FloatArray,
+    fallback: FloatArray,
+    layers: np.ndarray,
+    min_separation: float,
+) -> SafeTargets:
+    """What the ground station does to the engine's targets before sending any: fence, then separate
+    (separation keeps points inside the area, so the fence still holds)."""
+    fenced = fence.apply(positions, altitudes, fallback)
+    apart, moved = separate(fenced.positions, layers, fence.area, min_separation)
+    return SafeTargets(apart, fenced.altitudes, fenced.adjusted, moved)
+
+
+__all__ = ["Fence", "FenceResult", "SafeTargets", "encode_inside", "make_safe", "separate"]

@@ -14,6 +14,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from planner.engine.geometry import FloatArray, Rect
+from planner.mission.geo import GeoPoint, to_geodetic, to_local
+
+_NEIGHBOURS = np.array([(0, 0)] + [(a, b) for a in (-1, 0, 1) for b in (-1, 0, 1) if (a, b) != (0, 0)])
 
 
 @dataclass(frozen=True)
@@ -70,3 +73,26 @@ class Fence:
             & (alt >= self.min_altitude)
             & (alt <= self.max_altitude)
         )
+
+
+def encode_inside(fence: Fence, origin: GeoPoint, positions: FloatArray) -> tuple[np.ndarray, np.ndarray]:
+    """Latitude and longitude in 1e-7 degrees (MAVLink's int32 units) that decode inside the fence.
+
+    Rounding to the nearest unit can put a target on the area's edge a few millimetres outside;
+    such a target takes the nearest of the neighbouring units whose decoded point is inside.
+    """
+    pos = np.asarray(positions, dtype=float).reshape(-1, 2)
+    lat, lon, _ = to_geodetic(origin, pos[:, 0], pos[:, 1], 0.0)
+    lat_i = np.round(np.asarray(lat, dtype=float).reshape(-1) * 1e7)
+    lon_i = np.round(np.asarray(lon, dtype=float).reshape(-1) * 1e7)
+    cand_lat = lat_i[:, None] + _NEIGHBOURS[None, :, 0]
+    cand_lon = lon_i[:, None] + _NEIGHBOURS[None, :, 1]
+    e, n, _ = to_local(origin, cand_lat / 1e7, cand_lon / 1e7, origin.altitude)
+    decoded = np.stack([np.asarray(e, dtype=float), np.asarray(n, dtype=float)], axis=-1)
+    inside = fence.area.contains(decoded)
+    gap = np.linalg.norm(decoded - pos[:, None, :], axis=-1)
+    gap = np.where(inside, gap, np.inf)
+    gap[:, 0] = np.where(inside[:, 0], -1.0, gap[:, 0])  # the nearest unit when it is inside
+    pick = np.argmin(gap, axis=1)
+    rows = np.arange(len(pos))
+    return cand_lat[rows, pick].astype(np.int64), cand_lon[rows, pick].astype(np.int64)

@@ -53,8 +53,8 @@ def _nearest_clear(point: np.ndarray, placed: np.ndarray, area: Rect, d: float) 
     ring = np.stack([np.cos(theta), np.sin(theta)], axis=1) * r
     candidates = (conflicts[:, None, :] + ring[None, :, :]).reshape(-1, 2)
     best = _closest_valid(point, candidates, placed, area, d)
-    if best is not None:
-        return best
+    if best is not None or not np.isfinite([area.x_min, area.x_max, area.y_min, area.y_max]).all():
+        return point if best is None else best
     xs = np.arange(area.x_min, area.x_max + 1e-9, r)
     ys = np.arange(area.y_min, area.y_max + 1e-9, r)
     grid = np.stack(np.meshgrid(xs, ys), axis=-1).reshape(-1, 2)
