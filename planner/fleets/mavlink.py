@@ -33,6 +33,9 @@ RESEND_S = 1.0
 """Re-send an unconfirmed target or an unanswered command after this many simulated seconds."""
 ARM_RETRY_S = 2.0
 POLL_WALL_S = 0.02
+STREAM_STALE_S = 5.0
+"""A stream the ground station asked for and has not heard for this long (simulated s) is asked for
+again: a lost SET_MESSAGE_INTERVAL would otherwise leave a vehicle without target confirmations."""
 MOST_LOST = 0.5
 """Losing the link to more than this fraction of the vehicles at once ends the mission (all home)."""
 RETIRING_MODES = (protocol.RTL, protocol.LAND)
@@ -121,14 +124,23 @@ class MavlinkFleet:
         unbounded = Rect(-math.inf, math.inf, -math.inf, math.inf)
         self.fence = Fence(area or unbounded, flight.min_altitude, flight.max_altitude)
         self.counts = dict.fromkeys(
-            ("targets_sent", "targets_resent", "targets_confirmed", "targets_unconfirmed"), 0
+            (
+                "targets_sent",
+                "targets_resent",
+                "targets_confirmed",
+                "targets_unconfirmed",
+                "targets_abandoned",
+            ),
+            0,
         )
-        self.counts.update(fence_adjusted=0, separation_moved=0)
+        self.counts.update(fence_adjusted=0, separation_moved=0, streams_requested=0)
         self.lost: set[int] = set()
         self.retired: set[int] = set()
         self._sent_home: dict[int, float] = {}
         """Vehicles we sent home for a low battery, and when the RTL was last sent (simulated s)."""
         self._homing_all = False
+        self._streams_asked: dict[int, float] | None = None
+        """When each vehicle's streams were last asked for again; None until connected."""
         """Vehicles sent home for a low battery or gone into RTL/LAND by themselves: out for good."""
         self.ever_lost: set[int] = set()
         self._rejoined: set[int] = set()
@@ -158,6 +170,7 @@ class MavlinkFleet:
             "bad_data": sum(link.bad for link in links),
             "foreign_system_ids": sum(t.foreign for t in trackers),
             "other_address": sum(link.peer.rejected for link in links if link.peer is not None),
+            "truncated_frames": sum(link.peer.truncated for link in links if link.peer is not None),
             "rejected_gas_readings": sum(t.rejected_gas for t in trackers),
             **self.counts,
         }
@@ -195,6 +208,26 @@ class MavlinkFleet:
                 link.send(protocol.heartbeat())
         self._check_lost(wall)
         self._check_retiring()
+        self._keep_streams(wall)
+
+    def _keep_streams(self, wall: float) -> None:
+        """Ask again for the streams of a vehicle that is heard but stopped sending one of them."""
+        if self._streams_asked is None:
+            return
+        for sysid in self.reachable:
+            t = self.trackers[sysid]
+            if t.last_heard_wall is None or wall - t.last_heard_wall > 1.0:
+                continue  # silent altogether: a link problem, not a stream one
+            stale = max(STREAM_STALE_S / self.rate, 5.0 * (t.heartbeat_gap_wall or 0.0), 0.5)
+            wanted = ["GLOBAL_POSITION_INT", "SYS_STATUS"]
+            if t.guided and t.armed:
+                wanted.append("POSITION_TARGET_GLOBAL_INT")
+            since = self._streams_asked.setdefault(sysid, wall)
+            if wall - since > stale and any(wall - t.heard_wall.get(k, since) > stale for k in wanted):
+                self._streams_asked[sysid] = wall
+                self.counts["streams_requested"] += 1
+                for msg in protocol.request_streams(sysid):
+                    self._send(sysid, msg)
 
     def _check_retiring(self) -> None:
         """Low battery: send it home; RTL/LAND taken by itself: let it go. Either leaves the search."""
@@ -308,6 +341,7 @@ class MavlinkFleet:
                         self._send(sysid, msg)
             missing = [s for s, t in self.trackers.items() if not t.has_position]
             if not missing:
+                self._streams_asked = {}
                 return
             if wall > deadline:
                 silent = [s for s in missing if self.trackers[s].last_heartbeat_wall is None]
@@ -459,7 +493,9 @@ class MavlinkFleet:
                 if f.done_s is None and rid in self.active:
                     what = "no confirmed target" if not f.confirmed else "no gas readings on station"
                     self.events(f"vehicle {rid}: left out of generation {targets.generation} ({what})")
-        self.counts["targets_unconfirmed"] += sum(not f.confirmed for f in flights.values())
+        unconfirmed = [rid for rid, f in flights.items() if not f.confirmed]
+        self.counts["targets_unconfirmed"] += sum(rid in self.active for rid in unconfirmed)
+        self.counts["targets_abandoned"] += sum(rid not in self.active for rid in unconfirmed)
         self._check_most_lost()
         done = [rid for rid, f in flights.items() if f.done_s is not None and rid in self.active]
         report_pos = np.array([self.local_position(rid) for rid in done], dtype=float).reshape(-1, 2)

@@ -32,6 +32,8 @@ class PeerPin:
         self.last_address: tuple[str, int] | None = None
         self.rejected = 0
         """Datagrams dropped because they came from another address than the vehicle's."""
+        self.truncated = 0
+        """Partial frames dropped at a datagram's end (a MAVLink frame never spans UDP datagrams)."""
         if not conn.udp_server:
             host, port = conn.destination_addr
             self.peer = (socket.gethostbyname(host), int(port))
@@ -48,8 +50,23 @@ class PeerPin:
                 self.rejected += 1
                 continue
             self.last_address = address  # not a reply address until pinned (see ``seen``)
+            self._drop_partial()
             return data
         return ""
+
+    def _drop_partial(self) -> None:
+        """Forget the unfinished frame the previous datagram ended with, before parsing the next one.
+
+        pymavlink parses a byte stream: a datagram of garbage that starts like a frame would
+        otherwise swallow the start of the vehicle's next, valid datagram.
+        """
+        parser = self.conn.mav
+        pending = parser.buf_len()
+        if 0 < pending < parser.expected_length:
+            self.truncated += 1
+            parser.buf = bytearray()
+            parser.buf_index = 0
+            parser.expected_length = mavutil.mavlink.HEADER_LEN_V1 + 2
 
     def seen(self, msg: Message) -> None:
         """A valid message arrived: pin a udpin link to its sender if it is the vehicle."""

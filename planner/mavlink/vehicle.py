@@ -46,6 +46,8 @@ class VehicleTracker:
     status_texts: list[str] = field(default_factory=list)
     battery_remaining: int | None = None
     """SYS_STATUS battery_remaining, percent (None until reported or when the autopilot sends -1)."""
+    heard_wall: dict[str, float] = field(default_factory=dict)
+    """Wall time each message type was last heard (how the ground station notices a stream stop)."""
     received: int = 0
     foreign: int = 0
     rejected_gas: int = 0
@@ -57,6 +59,7 @@ class VehicleTracker:
         self.received += 1
         self.last_heard_wall = wall
         kind = msg.get_type()
+        self.heard_wall[kind] = wall
         if kind == "HEARTBEAT":
             if msg.get_srcComponent() != 1 or msg.type == mav.MAV_TYPE_GCS:
                 return
