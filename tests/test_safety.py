@@ -39,10 +39,7 @@ wild = st.one_of(
 
 def assert_safe(positions, altitudes, layers, min_separation):
     assert FENCE.contains(positions, altitudes).all(), (positions, altitudes)
-    for layer in np.unique(layers):
-        p = positions[layers == layer]
-        gaps = np.linalg.norm(p[:, None] - p[None], axis=-1) + np.eye(len(p)) * 1e9
-        assert (gaps >= min_separation * (1 - 1e-9)).all(), gaps.min()
+    assert_safe_layers(positions, layers, min_separation)
 
 
 def assert_frames_inside(positions):
