@@ -115,6 +115,7 @@ def main(argv: list[str] | None = None) -> int:
     info = r.RunInfo(args.seed, tuple(v.sysid for v in links), "soak", str(MISSION), "soak")
     taps = {"in": 0, "out": 0}
     samples: list[tuple[float, float, float, float, float]] = []
+    reached = {"search_s": 0.0, "generation": 0}
     start = time.monotonic()
     last_print = -1e9
     print(
@@ -135,6 +136,7 @@ def main(argv: list[str] | None = None) -> int:
         def observer(g) -> None:  # type: ignore[no-untyped-def]
             nonlocal last_print
             wall = time.monotonic() - start
+            reached.update(search_s=g.search_time_s, generation=g.targets.generation)
             sample = (wall, g.search_time_s / 3600, rss_mb(None), rss_mb(log.pid), rss_mb(child.pid))
             if wall - last_print >= 30.0:
                 last_print = wall
@@ -165,9 +167,8 @@ def main(argv: list[str] | None = None) -> int:
     counters = data["ground_station"]
     print(f"stopped by: {data['stopped_by']} after {flown_wall:.0f} s wall")
     print(
-        f"search time {data['search_time_s'] / 3600:.3f} h over {data['generations']} generations; "
-        f"mission time {data['mission_time_s'] / 3600:.3f} h; vehicles' clock {state['sim_s'] / 3600:.3f} h, "
-        f"slipped {state['slipped_s']:.0f} s"
+        f"search time {reached['search_s'] / 3600:.3f} h over {reached['generation']} generations; "
+        f"vehicles' clock {state['sim_s'] / 3600:.3f} h (mock slipped {state['slipped_s']:.0f} s)"
     )
     print(
         f"frames: sent {taps['out']} (link count {counters['frames_sent']}), logged {logged['out']}; "

@@ -274,8 +274,6 @@ class MavlinkFleet:
 
     def _check_lost(self, wall: float) -> None:
         for sysid, tracker in self.trackers.items():
-            if sysid in self.retired:
-                continue
             heard = tracker.last_heartbeat_wall
             # The timeout is in the vehicle's seconds; never less than three of its heartbeat
             # intervals, which a sped-up simulator may stretch beyond one simulated second.
@@ -290,6 +288,9 @@ class MavlinkFleet:
                 self.events(f"vehicle {sysid}: lost (no heartbeat for {self.gs.heartbeat_timeout_s:g} s)")
             elif not silent and sysid in self.lost and heard is not None:
                 self.lost.discard(sysid)
+                if sysid in self.retired:  # sent home: it stays out of the search
+                    self.events(f"vehicle {sysid}: heard again, on its way home")
+                    continue
                 self._rejoined.add(sysid)
                 self.events(f"vehicle {sysid}: heard again, back in the search")
 
