@@ -407,38 +407,6 @@ class MavlinkFleet:
             reasons = "; ".join(f"{s} at {stage[s]}: {self._last_text(s)}" for s in failed[:5])
             raise FleetError(f"vehicle(s) {failed[:10]} not airborne within {budget:g} s ({reasons})")
 
-    def _command_until(
-        self,
-        what: str,
-        build: Callable[[int], protocol.Message],
-        ok: Callable[[VehicleTracker], bool],
-        sim_timeout: float,
-        each: Callable[[], None] | None = None,
-        retry_s: float = RESEND_S,
-        targets: Callable[[], list[int]] | None = None,
-    ) -> None:
-        last: dict[int, float] = {}
-        which = targets or (lambda: self.active)
-
-        def step() -> None:
-            for sysid in which():
-                if (
-                    not ok(self.trackers[sysid])
-                    and self.sim_now(sysid) - last.get(sysid, -math.inf) >= retry_s
-                ):
-                    last[sysid] = self.sim_now(sysid)
-                    self._send(sysid, build(sysid))
-            if each is not None:
-                each()
-
-        step()
-        if not self._wait(lambda: all(ok(self.trackers[s]) for s in which()), sim_timeout, step):
-            failed = [s for s in which() if not ok(self.trackers[s])]
-            reasons = "; ".join(f"{s}: {self._last_text(s)}" for s in failed[:5])
-            raise FleetError(
-                f"could not {what} vehicle(s) {failed[:10]} within {sim_timeout:g} s ({reasons})"
-            )
-
     # -- one generation --------------------------------------------------------------------------
 
     def fly_to(self, targets: Targets) -> FlightReport:
@@ -548,19 +516,27 @@ class MavlinkFleet:
             reachable = [s for s in self.reachable if self.trackers[s].armed]
             if reachable:
                 self.events(f"returning {len(reachable)} vehicle(s) to launch")
-                try:
-                    self._command_until(
-                        "return",
-                        lambda s: protocol.set_mode(s, protocol.RTL),
-                        lambda t: not t.armed or t.custom_mode in RETIRING_MODES,
-                        30.0,
-                        targets=lambda: self.reachable,
-                    )
-                    self._wait(
-                        lambda: all(not self.trackers[s].armed for s in self.reachable), land_timeout_s
-                    )
-                except FleetError as exc:
-                    self.events(str(exc))
+                last: dict[int, float] = {}
+
+                def send_home() -> None:
+                    # every reachable vehicle, including one heard again while the others land
+                    for s in self.reachable:
+                        t, now = self.trackers[s], self.sim_now(s)
+                        if (
+                            t.armed
+                            and t.custom_mode not in RETIRING_MODES
+                            and now - last.get(s, -1e18) >= RESEND_S
+                        ):
+                            last[s] = now
+                            self._send(s, protocol.set_mode(s, protocol.RTL))
+
+                send_home()
+                if not self._wait(
+                    lambda: all(not self.trackers[s].armed for s in self.reachable), land_timeout_s, send_home
+                ):
+                    still = [s for s in self.reachable if self.trackers[s].armed]
+                    reasons = "; ".join(f"{s}: {self._last_text(s)}" for s in still[:5])
+                    self.events(f"vehicle(s) {still[:10]} not landed within {land_timeout_s:g} s ({reasons})")
         finally:
             self._close_links()
 
