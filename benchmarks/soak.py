@@ -19,12 +19,11 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import multiprocessing
+import os
 import sys
 import tempfile
 import time
 from pathlib import Path
-
-import psutil
 
 from planner.field import fly
 from planner.log import records as r
@@ -81,10 +80,15 @@ def _mock(conn, vehicles: int, speedup: float, max_rate: float, loss: float, see
 
 
 def rss_mb(pid: int | None) -> float:
+    """Resident memory of a process (Linux /proc), MB; NaN when it cannot be read."""
     try:
-        return psutil.Process(pid).memory_info().rss / 2**20
-    except (psutil.Error, ValueError):
-        return float("nan")
+        with open(f"/proc/{pid or os.getpid()}/status") as status:
+            for line in status:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return float("nan")
 
 
 class WallLimit(KeyboardInterrupt):

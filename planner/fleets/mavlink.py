@@ -136,12 +136,12 @@ class MavlinkFleet:
         self.counts.update(fence_adjusted=0, separation_moved=0, streams_requested=0)
         self.lost: set[int] = set()
         self.retired: set[int] = set()
+        """Vehicles sent home for a low battery or gone into RTL/LAND by themselves: out for good."""
         self._sent_home: dict[int, float] = {}
         """Vehicles we sent home for a low battery, and when the RTL was last sent (simulated s)."""
         self._homing_all = False
         self._streams_asked: dict[int, float] | None = None
         """When each vehicle's streams were last asked for again; None until connected."""
-        """Vehicles sent home for a low battery or gone into RTL/LAND by themselves: out for good."""
         self.ever_lost: set[int] = set()
         self._rejoined: set[int] = set()
         self._refusals: dict[int, list[protocol.Message]] = {}
