@@ -191,7 +191,8 @@ def main(argv: list[str] | None = None) -> int:
             f"RSS first -> last sample: ground station {first[2]:.1f} -> {last[2]:.1f} MB, "
             f"log writer {first[3]:.1f} -> {last[3]:.1f} MB, mock {first[4]:.1f} -> {last[4]:.1f} MB"
         )
-    ok = logged == taps and state["home"] == args.vehicles and not contents.truncated
+    flew = not data["stopped_by"].startswith("error")
+    ok = flew and logged == taps and state["home"] == args.vehicles and not contents.truncated
     return 0 if ok else 1
 
 
