@@ -283,3 +283,59 @@ def test_foreign_ids_spoofed_addresses_floods_and_implausible_gas_are_ignored_an
     log = read_log(path)
     assert log.result["ground_station"] == counts
     assert any(e.startswith("ground station counters:") for e in log.events)
+
+
+def _receive_until(link, predicate, timeout_s=5.0):
+    """Read the link (select-driven) until ``predicate(messages so far)`` or the timeout."""
+    import time
+
+    from planner.mavlink.link import wait_readable
+
+    got, deadline = [], time.monotonic() + timeout_s
+    while not predicate(got) and time.monotonic() < deadline:
+        wait_readable([link], 0.05)
+        got.extend(link.receive())
+    return got
+
+
+def test_a_udpin_link_is_pinned_to_the_vehicle_not_to_whoever_writes_first():
+    from planner.mavlink import protocol
+    from planner.mavlink.link import Link
+
+    link = Link("udpin:127.0.0.1:0", 255)
+    link.peer.sysid = 3
+    gs = ("127.0.0.1", link.conn.port.getsockname()[1])
+    rogue, vehicle = (socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2))
+    try:
+        for s in (rogue, vehicle):
+            s.bind(("127.0.0.1", 0))
+            s.settimeout(0.5)
+        heartbeat = mav.MAVLink_heartbeat_message(2, 3, 81, 4, 4, 3)
+        # before the vehicle is heard: random bytes and a valid frame from another system id
+        rogue.sendto(np.random.default_rng(1).bytes(200), gs)
+        rogue.sendto(_frame(9, heartbeat), gs)
+        got = _receive_until(link, lambda m: any(x.get_srcSystem() == 9 for x in m))
+        assert link.peer.peer is None and link.bad >= 1 and got
+        vehicle.sendto(_frame(3, heartbeat), gs)
+        _receive_until(link, lambda m: any(x.get_srcSystem() == 3 for x in m))
+        assert link.peer.peer == vehicle.getsockname()
+        # now a second sender claiming system id 3: dropped before parsing, counted
+        rogue.sendto(_frame(3, heartbeat), gs)
+        vehicle.sendto(_frame(3, heartbeat), gs)
+        _receive_until(link, lambda m: len(m) >= 1)
+        assert link.peer.rejected == 1
+        # ArduPilot packs several frames into one datagram: all of them arrive, garbage or not around them
+        vehicle.sendto(b"\xfd\x40" + bytes(20), gs)  # a frame that claims 64 bytes and stops at 22
+        vehicle.sendto(
+            b"".join(_frame(3, mav.MAVLink_heartbeat_message(2, 3, 81, k, 4, 3)) for k in range(3)), gs
+        )
+        got = _receive_until(link, lambda m: len([x for x in m if x.get_type() == "HEARTBEAT"]) >= 3)
+        assert [x.custom_mode for x in got if x.get_type() == "HEARTBEAT"] == [0, 1, 2]
+        link.send(protocol.heartbeat())
+        assert vehicle.recv(1024)  # the vehicle gets the reply ...
+        with pytest.raises(TimeoutError):
+            rogue.recv(1024)  # ... and the rogue does not
+    finally:
+        link.close()
+        rogue.close()
+        vehicle.close()

@@ -40,6 +40,9 @@ class PeerPin:
         conn.recv = self.recv
 
     def recv(self, n: int | None = None) -> bytes | str:
+        parser = self.conn.mav
+        if parser.buf_len() >= parser.expected_length:
+            return ""  # the last datagram still holds frames: let the parser take them first
         for _ in range(MAX_SKIPPED_PER_READ):
             try:
                 data, address = self.conn.port.recvfrom(65535)
