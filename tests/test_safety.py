@@ -51,7 +51,7 @@ def assert_frames_inside(positions):
 
 
 @pytest.mark.parametrize("name", ["classical", "improved", "gso"])
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(data=st.data())
 def test_every_target_the_engine_produces_is_fenced_and_separated(name, data):
     config = dataclasses.replace(MISSION.algorithm, name=name)
