@@ -48,7 +48,8 @@ def main() -> None:
     wall = time.perf_counter() - started
     facts |= {"load_start": load_start, "load_end": f"{os.getloadavg()[0]:.1f}"}
     command = f"python benchmarks/paper.py --trials {args.trials} --seed {args.seed} --jobs {args.jobs}"
-    args.out.write_text(results_markdown(repro, command, facts, wall), encoding="utf-8")
+    previous = args.out.read_text(encoding="utf-8") if args.out.exists() else ""  # keeps "Beyond the paper"
+    args.out.write_text(results_markdown(repro, command, facts, wall, previous), encoding="utf-8")
     print(f"wrote {args.out}; total wall time {wall:.1f} s ({args.jobs} processes, {total} trials)")
 
 

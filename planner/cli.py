@@ -65,7 +65,9 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument("--trials", type=_int_at_least(1), default=100, help="number of trials (100)")
     simulate.add_argument("--seed", type=_int_at_least(0), default=1, help="seed of trial 0's streams (1)")
     simulate.add_argument(
-        "--algorithm", choices=["classical", "improved", "gso"], help="override the mission's algorithm"
+        "--algorithm",
+        choices=["classical", "improved", "improved-paper", "gso"],
+        help="override the mission's algorithm",
     )
     simulate.add_argument(
         "--jobs", type=_int_at_least(1), default=os.cpu_count() or 1, help="worker processes (all cores)"

@@ -78,6 +78,8 @@ def run_mission(
         if lost:
             engine.drop(sorted(lost))
         engine.tell(report.robot_ids, report.positions, report.readings)
+        if report.path is not None:
+            engine.observe_path(report.path.robot_ids, report.path.positions, report.path.readings)
         if report.rejoined:
             engine.readmit(report.rejoined)
         distance += float(report.distances.sum())

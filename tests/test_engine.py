@@ -12,7 +12,7 @@ AREA = Rect(0, 50, 0, 50)
 PAPER = dict(gas_threshold=0.3, n_hat=5, territory_side=6.0)
 
 
-def engine(name="improved", seed=0, robots=50, **overrides):
+def engine(name="improved-paper", seed=0, robots=50, **overrides):
     config = SearchConfig(name=name, **{**PAPER, **overrides})
     return make_engine(config, AREA, AREA, list(range(1, robots + 1)), np.random.default_rng(seed))
 
@@ -57,7 +57,7 @@ def test_readings_at_actual_positions_are_what_the_nests_keep():
     np.testing.assert_array_equal(e.best[0], actual[4])
 
 
-@pytest.mark.parametrize("name", ["classical", "improved"])
+@pytest.mark.parametrize("name", ["classical", "improved-paper", "improved"])
 def test_same_seed_same_run(name):
     a, b = engine(name, seed=42), engine(name, seed=42)
     fly(a, PLUME, 30)
@@ -68,7 +68,7 @@ def test_same_seed_same_run(name):
     assert not np.array_equal(a.positions, c.positions)
 
 
-@pytest.mark.parametrize("name", ["classical", "improved"])
+@pytest.mark.parametrize("name", ["classical", "improved-paper", "improved"])
 def test_state_round_trips_and_the_restored_engine_continues_identically(name):
     a = engine(name, seed=5)
     fly(a, PLUME, 15)
@@ -79,8 +79,9 @@ def test_state_round_trips_and_the_restored_engine_continues_identically(name):
     assert json.dumps(a.to_dict()) == json.dumps(restored.to_dict())
 
 
-def test_dropped_robots_are_no_longer_asked_and_the_search_goes_on():
-    e = engine(seed=3)
+@pytest.mark.parametrize("name", ["improved-paper", "improved"])
+def test_dropped_robots_are_no_longer_asked_and_the_search_goes_on(name):
+    e = engine(name, seed=3)
     fly(e, PLUME, 5)
     e.drop([1, 2, 3])
     t = e.ask()
@@ -125,15 +126,16 @@ def test_gas_means_flights_around_the_best_which_stays_put():
 
 @settings(max_examples=40, deadline=None)
 @given(
+    name=st.sampled_from(["improved-paper", "improved"]),
     seed=st.integers(0, 2**32 - 1),
     generations=st.integers(1, 40),
     readings=st.lists(st.floats(0, 1e6, allow_nan=False), min_size=50, max_size=50),
     offset=st.floats(-3, 3),
 )
 def test_targets_stay_in_the_area_and_out_of_territories_whatever_the_readings(
-    seed, generations, readings, offset
+    name, seed, generations, readings, offset
 ):
-    e = engine(seed=seed, declaration_period=1)
+    e = engine(name, seed=seed, declaration_period=1)
     rng = np.random.default_rng(seed)
     base = np.array(readings)
     for _ in range(generations):
@@ -145,8 +147,9 @@ def test_targets_stay_in_the_area_and_out_of_territories_whatever_the_readings(
     assert AREA.contains(e.ask().positions).all()
 
 
-def test_improved_finds_every_source_of_the_four_source_scenario():
-    e = engine(seed=11)
+@pytest.mark.parametrize("name", ["improved-paper", "improved"])
+def test_improved_finds_every_source_of_the_four_source_scenario(name):
+    e = engine(name, seed=11)
     for _ in range(300):
         fly(e, PLUME, 1)
         if len(e.territories) == 4:
@@ -169,9 +172,10 @@ def test_classical_converges_on_a_single_source():
     assert near >= 5
 
 
-def test_declaration_requires_gas_by_default():
+@pytest.mark.parametrize("name", ["improved-paper", "improved"])
+def test_declaration_requires_gas_by_default(name):
     quiet = Plume((Source(10, 10, 1e-9),), PlumeModel())
-    e = engine(seed=4, robots=50, explore_step=0.2)
+    e = engine(name, seed=4, robots=50, explore_step=0.2)
     fly(e, quiet, 20)  # robots bunch up in places, but nothing reads gas
     assert e.territories == []
     lax = engine(seed=4, robots=50, explore_step=0.2, declare_requires_gas=False)

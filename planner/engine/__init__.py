@@ -11,8 +11,9 @@ from typing import Any
 
 import numpy as np
 
-from planner.engine.config import GSOConfig, SearchConfig
+from planner.engine.config import ExtensionsConfig, GSOConfig, SearchConfig
 from planner.engine.cuckoo import ClassicalCSA, Targets
+from planner.engine.extended import ExtendedCSA
 from planner.engine.geometry import Rect
 from planner.engine.gso import GlowwormSwarm
 from planner.engine.improved import ImprovedCSA
@@ -21,14 +22,17 @@ from planner.engine.territory import AreaExhausted, Territory
 Engine = ClassicalCSA
 ENGINES: dict[str, type[ClassicalCSA]] = {
     "classical": ClassicalCSA,
-    "improved": ImprovedCSA,
+    "improved": ExtendedCSA,
+    "improved-paper": ImprovedCSA,
     "gso": GlowwormSwarm,
 }
 
 
 def algorithm_label(name: str) -> str:
     """How people call it: "improved CSA", "classical CSA", "GSO"."""
-    return "GSO" if name == "gso" else f"{name} CSA"
+    if name == "gso":
+        return "GSO"
+    return "paper-faithful improved CSA" if name == "improved-paper" else f"{name} CSA"
 
 
 def make_engine(
@@ -45,6 +49,8 @@ def engine_from_dict(data: dict[str, Any]) -> ClassicalCSA:
     fields = dict(data["config"])
     if isinstance(fields.get("gso"), dict):  # asdict() flattened the nested GSOConfig
         fields["gso"] = GSOConfig(**fields["gso"])
+    if isinstance(fields.get("extensions"), dict):
+        fields["extensions"] = ExtensionsConfig(**fields["extensions"])
     config = SearchConfig(**fields)
     rng = np.random.Generator(getattr(np.random, data["rng"]["bit_generator"])())
     engine = make_engine(config, Rect(**data["area"]), Rect(**data["start"]), data["robot_ids"], rng)
@@ -56,6 +62,8 @@ __all__ = [
     "AreaExhausted",
     "ClassicalCSA",
     "Engine",
+    "ExtendedCSA",
+    "ExtensionsConfig",
     "GSOConfig",
     "GlowwormSwarm",
     "ImprovedCSA",

@@ -43,6 +43,41 @@ class GSOConfig:
 
 
 @dataclass(frozen=True, kw_only=True)
+class ExtensionsConfig:
+    """The changes of the default ``improved`` engine beyond the paper (``improved-paper`` ignores them).
+
+    Each can be switched off on its own; with all of them off the ``improved`` engine flies
+    exactly the paper-faithful search. docs/algorithm.md ("Beyond the paper") measures each.
+    """
+
+    __pydantic_config__: ClassVar = {"extra": "forbid"}
+
+    flight_cap: Annotated[float, Gt(0)] | None = 4.0
+    """Longest flight of one generation, metres: a target farther from the robot is brought
+    along the straight line to this distance. A generation costs its slowest flight, so this
+    caps every generation's cost at flight_cap / speed. None: uncapped, as in the paper."""
+    local_best: bool = True
+    """Each robot flies (7) around the best gas nest in T0 within ``local_radius`` of itself
+    instead of the one global best, so several sources are worked at once."""
+    local_radius: Annotated[float, Gt(0)] | None = None
+    """Radius of a robot's neighbourhood, metres; None: the rule 2 sqrt(N-hat A / (pi N)), twice
+    the radius of the disc that holds N-hat robots on average at the start."""
+    coverage: bool = True
+    """Robots with no gas nest within reach (and expelled robots) fly toward the nearest cell not
+    yet sampled (cells of b/2, distinct cells per robot) instead of the random walk (5)."""
+    path_readings: bool = True
+    """Readings taken along each flight (``observe_path``) update the nests and the coverage."""
+    min_group: Annotated[int, Ge(1)] = 3
+    """A group declares only with at least max(N-hat, min_group) robots. With N-hat = 2 (the
+    paper's 12% rule at 10 robots) a pair that meets on a plume's tail declares before anyone
+    has sampled upwind of it; a third robot is one more generation of sampling around the best."""
+    peak_declaration: bool = False
+    """A group declares its square at the best nest in T0 within b/2 of its best member (the
+    swarm's memory, path readings included, not only where the members stand now), and only
+    once that nest is at least a generation old, so the group has sampled around it."""
+
+
+@dataclass(frozen=True, kw_only=True)
 class SearchConfig:
     """What the engines need; every choice the paper leaves open is a field here.
 
@@ -51,7 +86,7 @@ class SearchConfig:
 
     __pydantic_config__: ClassVar = {"extra": "forbid"}
 
-    name: Literal["classical", "improved", "gso"] = "improved"
+    name: Literal["classical", "improved", "improved-paper", "gso"] = "improved"
     beta: Annotated[float, Gt(0), Lt(2)] = 1.5
     """Lévy exponent of Mantegna's algorithm (lambda = 1 + beta in equation (6))."""
     explore_step: Annotated[float, Gt(0)] = 3.0
@@ -87,6 +122,9 @@ class SearchConfig:
     gso: GSOConfig = GSOConfig()
     """Parameters of the Glowworm Swarm Optimization peer (``name = "gso"``); n_hat,
     territory_side and gas_threshold above set how it declares sources."""
+    extensions: ExtensionsConfig = ExtensionsConfig()
+    """What the default ``improved`` engine changes beyond the paper; ``improved-paper`` is the
+    paper-faithful search and ignores this table."""
 
     def __post_init__(self) -> None:
         if self.territory_margin >= self.territory_side / 2:

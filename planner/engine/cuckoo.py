@@ -96,6 +96,9 @@ class ClassicalCSA:
         self._version += 1
         self._after_tell()
 
+    def observe_path(self, robot_ids: Sequence[int], positions: ArrayLike, readings: ArrayLike) -> None:
+        """Readings taken along the last flights (after ``tell``); the paper's searches ignore them."""
+
     def _record(
         self, robot_ids: Sequence[int], positions: ArrayLike, readings: ArrayLike
     ) -> tuple[NDArray[np.intp], FloatArray, FloatArray]:

@@ -102,23 +102,34 @@ class ImprovedCSA(ClassicalCSA):
         if len(self._centres):
             reach = self._half + cfg.territory_margin
             idx = idx[~in_squares(self.positions[idx], self._centres, reach)]
-        groups = find_groups(self.positions[idx], self.readings[idx], cfg.n_hat, cfg.territory_side)
+        groups = find_groups(self.positions[idx], self.readings[idx], self._group_size, cfg.territory_side)
         changed = False
         for members in groups:
-            local = idx[members]
-            best = local[np.argmax(self.readings[local])]
-            reading = float(self.readings[best])
+            peak = self._group_peak(idx[members])
+            if peak is None:
+                continue
+            point, reading = peak
             if cfg.declare_requires_gas and reading < cfg.gas_threshold:
                 continue
-            if not self._settled(self.positions[best]):
+            if not self._settled(point):
                 continue
-            square = (float(self.positions[best, 0]), float(self.positions[best, 1]))
+            square = (float(point[0]), float(point[1]))
             new = Territory(squares=(square,), readings=(reading,), generation=self.generation)
             self.territories = merge_territory(self.territories, new, cfg.territory_side)
             changed = True
         if changed:
             self._rebuild_geometry()
             self._version += 1
+
+    @property
+    def _group_size(self) -> int:
+        """Robots a group needs to declare: N-hat of (9)."""
+        return self.config.n_hat
+
+    def _group_peak(self, members: NDArray[np.intp]) -> tuple[FloatArray, float] | None:
+        """G_i,best of (9): the member standing on the highest reading (None: declare nothing)."""
+        best = members[np.argmax(self.readings[members])]
+        return self.positions[best], float(self.readings[best])
 
     def _rebuild_geometry(self) -> None:
         self._half = self.config.territory_side / 2

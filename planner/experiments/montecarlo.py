@@ -25,7 +25,7 @@ from planner.world.plume import Plume
 
 StopMode = Literal["requirement", "mission"]
 
-DECLARING = ("improved", "gso")
+DECLARING = ("improved", "improved-paper", "gso")
 """Engines that declare sources and are held to the strict one-to-one requirement."""
 
 

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from planner.engine import ExtensionsConfig
 from planner.experiments.montecarlo import (
     Summary,
     TrialResult,
@@ -32,7 +33,10 @@ from planner.mission import load_mission
 from planner.mission.schema import Mission
 from planner.world.plume import Plume
 
-ALGORITHMS = ("classical", "improved", "gso")
+ALGORITHMS = ("classical", "improved-paper", "improved", "gso")
+"""``improved-paper`` is the paper-faithful improved CSA (the paper's column of every table);
+``improved`` is the default engine, with the changes of "Beyond the paper" (docs/algorithm.md)."""
+PAPER_IMPROVED = "improved-paper"
 GSO_MAX_GENERATIONS = 150
 """GSO's trials end after this many generations. A glowworm moves at most s = 1 m a generation,
 so this is at most 150 s of flight; a GSO swarm that has not declared every source by then has
@@ -73,9 +77,32 @@ def paper_scenarios(missions: Path) -> list[Scenario]:
     return scenarios
 
 
+def variant_extensions(changes: dict[str, object]) -> ExtensionsConfig:
+    """The default ``improved`` engine's extensions with ``changes`` applied."""
+    return dataclasses.replace(ExtensionsConfig(), **changes)  # type: ignore[arg-type]
+
+
+VARIANTS: dict[str, tuple[str, ExtensionsConfig]] = {
+    "paper + flight cap": (
+        "improved",
+        variant_extensions(dict(local_best=False, coverage=False, path_readings=False, min_group=1)),
+    ),
+    "improved, no flight cap": ("improved", variant_extensions(dict(flight_cap=None))),
+    "improved, global best": ("improved", variant_extensions(dict(local_best=False))),
+    "improved, no coverage": ("improved", variant_extensions(dict(coverage=False))),
+    "improved, no path readings": ("improved", variant_extensions(dict(path_readings=False))),
+    "improved, groups of N-hat": ("improved", variant_extensions(dict(min_group=1))),
+    "improved + peak declaration": ("improved", variant_extensions(dict(peak_declaration=True))),
+}
+"""Ablations of the default engine for benchmarks/beyond_paper.py: each label is an engine name
+and its extensions (the default with one change, or the paper with only the flight cap)."""
+
+
 def cell_mission(mission: Mission, algorithm: str) -> Mission:
-    """The scenario flown by one algorithm; GSO's trials are capped (see GSO_MAX_GENERATIONS)."""
-    mission = dataclasses.replace(mission, algorithm=dataclasses.replace(mission.algorithm, name=algorithm))
+    """The scenario flown by one algorithm or variant; GSO's trials are capped (see GSO_MAX_GENERATIONS)."""
+    name, extensions = VARIANTS.get(algorithm, (algorithm, mission.algorithm.extensions))
+    config = dataclasses.replace(mission.algorithm, name=name, extensions=extensions)  # type: ignore[arg-type]
+    mission = dataclasses.replace(mission, algorithm=config)
     if algorithm == "gso":
         mission = dataclasses.replace(
             mission, stop=dataclasses.replace(mission.stop, max_generations=GSO_MAX_GENERATIONS)
@@ -176,8 +203,8 @@ def run_reproduction(
 # -- the paper's figures ------------------------------------------------------------------------
 
 PAPER_FIGURE_ACCURACY = {
-    "sources-1-4": {"classical": 0.98, "improved": 0.95},  # Figure 5
-    "far-start": {"classical": 0.16, "improved": 0.85},  # Figure 7
+    "sources-1-4": {"classical": 0.98, PAPER_IMPROVED: 0.95},  # Figure 5
+    "far-start": {"classical": 0.16, PAPER_IMPROVED: 0.85},  # Figure 7
 }
 PAPER_TABLE_1 = {"sources-1-2": (0.4508, 0.4467), "sources-1-4": (0.8376, 0.8294)}
 PAPER_TABLE_1 |= {"sources-1-6": (0.9926, 1.3213), "sources-1-7": (1.1013, 2.6410)}
@@ -221,10 +248,11 @@ def figure_table(repro: Reproduction, key: str, figure: str) -> list[str]:
         "| median search time h, ours (quartiles) | median h, paper (Table 1) |",
         "|---|---|---|---|---|",
     ]
-    for k, algorithm in enumerate(("classical", "improved", "gso")):
+    for k, algorithm in enumerate(ALGORITHMS):
         s = repro.cell(key, algorithm).summary
-        if algorithm == "gso":
-            lines.append(f"| gso (not in the paper) | {_rate(s)} | - | {_time(s)} | - |")
+        if algorithm in ("gso", "improved"):
+            label = "gso (not in the paper)" if algorithm == "gso" else "improved (beyond the paper)"
+            lines.append(f"| {label} | {_rate(s)} | - | {_time(s)} | - |")
             continue
         paper_time = PAPER_TABLE_1.get(key, (None, None))[k]
         lines.append(
@@ -235,19 +263,21 @@ def figure_table(repro: Reproduction, key: str, figure: str) -> list[str]:
 
 
 def pair_table(repro: Reproduction, rows: tuple[str, ...], head: str, paper: dict, kind: str) -> list[str]:
-    """Tables 1-4: ours beside the paper's, classical and improved, per row."""
+    """Tables 1-4: ours beside the paper's, classical and paper-faithful improved, per row, and
+    the default (beyond the paper) improved CSA in the last column."""
     what = "median search time h" if kind == "time" else "accuracy"
     lines = [
-        f"| {head} | classical, ours | classical, paper | improved, ours | improved, paper |",
-        "|---|---|---|---|---|",
+        f"| {head} | classical, ours | classical, paper | improved-paper, ours | improved, paper "
+        "| improved (beyond the paper), ours |",
+        "|---|---|---|---|---|---|",
     ]
     for key in rows:
-        ours = [repro.cell(key, a).summary for a in ("classical", "improved")]
+        ours = [repro.cell(key, a).summary for a in ("classical", PAPER_IMPROVED, "improved")]
         theirs = paper[key]
         if kind == "time":
-            cells = [_time(ours[0]), f"{theirs[0]:.4f}", _time(ours[1]), f"{theirs[1]:.4f}"]
+            cells = [_time(ours[0]), f"{theirs[0]:.4f}", _time(ours[1]), f"{theirs[1]:.4f}", _time(ours[2])]
         else:
-            cells = [_rate(ours[0]), f"{theirs[0]:.0%}", _rate(ours[1]), f"{theirs[1]:.0%}"]
+            cells = [_rate(ours[0]), f"{theirs[0]:.0%}", _rate(ours[1]), f"{theirs[1]:.0%}", _rate(ours[2])]
         lines.append(f"| {_label(repro, key)} | " + " | ".join(cells) + " |")
     if kind == "time":
         return [f"{what}; ours: median (quartiles) over the successful trials", "", *lines]
@@ -280,15 +310,15 @@ def peer_table(repro: Reproduction) -> list[str]:
 
 def oracle_table(repro: Reproduction) -> list[str]:
     lines = [
-        "| scenario | oracle, all sources h | classical (largest-source oracle) | improved | gso |",
-        "|---|---|---|---|---|",
+        "| scenario | oracle, all sources h | classical (largest-source oracle) | improved-paper "
+        "| improved | gso |",
+        "|---|---|---|---|---|---|",
     ]
     for scenario in repro.scenarios:
         o = repro.oracle[scenario.key]
         multiples = [
             _multiple(repro.cell(scenario.key, "classical").summary, o.largest_h),
-            _multiple(repro.cell(scenario.key, "improved").summary, o.all_h),
-            _multiple(repro.cell(scenario.key, "gso").summary, o.all_h),
+            *(_multiple(repro.cell(scenario.key, a).summary, o.all_h) for a in ALGORITHMS[1:]),
         ]
         lines.append(
             f"| {scenario.label} | {o.all_h:.4f} (largest only {o.largest_h:.4f}) | "
@@ -314,7 +344,7 @@ def accuracy_and_time_figure(repro: Reproduction, key: str, title: str, path: Pa
     """Figures 5 and 7: accuracy bars (ours with Wilson intervals, the paper's beside) and time boxes."""
     plt = _pyplot()
     fig, (left, right) = plt.subplots(1, 2, figsize=(9, 3.8))
-    algorithms = ("classical", "improved", "gso")
+    algorithms = ALGORITHMS
     x = np.arange(len(algorithms))
     ours = [repro.cell(key, a).summary for a in algorithms]
     rates = np.array([s.success_rate for s in ours]) * 100
@@ -324,14 +354,14 @@ def accuracy_and_time_figure(repro: Reproduction, key: str, title: str, path: Pa
     left.bar(x - 0.2, rates, 0.4, yerr=errors, capsize=4, label="ours (95% Wilson)")
     paper = [PAPER_FIGURE_ACCURACY[key].get(a, np.nan) * 100 for a in algorithms]
     left.bar(x + 0.2, paper, 0.4, color="lightgray", edgecolor="gray", hatch="//", label="paper")
-    left.set_xticks(x, algorithms)
+    left.set_xticks(x, algorithms, fontsize=8)
     left.set_ylim(0, 105)
     left.set_ylabel("accuracy %")
     left.legend(loc="lower right", fontsize=8)
     left.set_title("accuracy")
     data = [repro.cell(key, a).times_h or (np.nan,) for a in algorithms]
     right.boxplot(data)
-    right.set_xticks(range(1, len(algorithms) + 1), algorithms)
+    right.set_xticks(range(1, len(algorithms) + 1), algorithms, fontsize=8)
     right.set_yscale("log")
     right.set_ylabel("search time h (successful trials, log)")
     right.set_title("search time")
@@ -352,7 +382,7 @@ def tables_figure(repro: Reproduction, path: Path) -> None:
         )
     ):
         top, bottom = axes[0, column], axes[1, column]
-        for k, (algorithm, colour) in enumerate((("classical", "tab:blue"), ("improved", "tab:orange"))):
+        for k, (algorithm, colour) in enumerate((("classical", "tab:blue"), (PAPER_IMPROVED, "tab:orange"))):
             ours = [repro.cell(r, algorithm).summary for r in rows]
             top.plot(
                 xs, [s.median_search_time_h or np.nan for s in ours], "o-", color=colour, label=f"{algorithm}"
@@ -362,9 +392,11 @@ def tables_figure(repro: Reproduction, path: Path) -> None:
             )
             bottom.plot(xs, [s.success_rate * 100 for s in ours], "o-", color=colour, label=algorithm)
             bottom.plot(xs, [a_paper[r][k] * 100 for r in rows], "s--", color=colour, alpha=0.6)
-        gso = [repro.cell(r, "gso").summary for r in rows]
-        top.plot(xs, [s.median_search_time_h or np.nan for s in gso], "^-", color="tab:green", label="gso")
-        bottom.plot(xs, [s.success_rate * 100 for s in gso], "^-", color="tab:green", label="gso")
+        for algorithm, colour in (("improved", "tab:red"), ("gso", "tab:green")):
+            ours = [repro.cell(r, algorithm).summary for r in rows]
+            times = [s.median_search_time_h or np.nan for s in ours]
+            top.plot(xs, times, "^-", color=colour, label=algorithm)
+            bottom.plot(xs, [s.success_rate * 100 for s in ours], "^-", color=colour, label=algorithm)
         top.set_yscale("log")
         top.set_ylabel("median search time h")
         bottom.set_ylabel("accuracy %")
@@ -428,7 +460,7 @@ class Snapshot:
 
 def search_snapshots(mission: Mission, seed: int, trial: int, middle: int = 20) -> list[Snapshot]:
     """One seeded improved-CSA run driven by SimFleet: the swarm at deployment, ``middle``, the end."""
-    mission = cell_mission(mission, "improved")
+    mission = cell_mission(mission, PAPER_IMPROVED)
     engine, fleet, plume = build_trial(mission, seed, trial)
     snapshots: list[Snapshot] = []
 
@@ -527,25 +559,55 @@ def _multiples(repro: Reproduction, algorithm: str) -> tuple[float, float]:
     return (min(values), max(values)) if values else (float("nan"), float("nan"))
 
 
-def results_markdown(repro: Reproduction, command: str, facts: dict[str, object], wall_s: float) -> str:
-    """The whole of docs/results.md: tables with the paper's figures beside ours, and what differs."""
+BEYOND_START = "<!-- beyond-the-paper: written by benchmarks/beyond_paper.py --write -->"
+BEYOND_END = "<!-- beyond-the-paper: end -->"
+
+
+def beyond_block(text: str) -> str:
+    """The marked "Beyond the paper" block of ``text`` (with its markers), or an empty string."""
+    start, end = text.find(BEYOND_START), text.find(BEYOND_END)
+    if start < 0 or end < start:
+        return ""
+    return "\n" + text[start : end + len(BEYOND_END)] + "\n"
+
+
+def replace_beyond_block(text: str, block: str) -> str:
+    """``text`` with its marked block replaced by ``block`` (appended if it has none)."""
+    marked = f"{BEYOND_START}\n{block.rstrip()}\n{BEYOND_END}"
+    start, end = text.find(BEYOND_START), text.find(BEYOND_END)
+    if start < 0 or end < start:
+        return text.rstrip("\n") + "\n\n" + marked + "\n"
+    return text[:start] + marked + text[end + len(BEYOND_END) :]
+
+
+def results_markdown(
+    repro: Reproduction, command: str, facts: dict[str, object], wall_s: float, previous: str = ""
+) -> str:
+    """The whole of docs/results.md: tables with the paper's figures beside ours, and what differs.
+
+    ``previous`` is the file as it was: its "Beyond the paper" block (written by
+    benchmarks/beyond_paper.py) is kept as it stands."""
     c = lambda key, algorithm: repro.cell(key, algorithm).summary  # noqa: E731
     classical = [c(k, "classical") for k in (*SOURCE_ROWS, *CUCKOO_ROWS)]
-    improved = [c(k, "improved") for k in (*SOURCE_ROWS, *CUCKOO_ROWS, "far-start")]
+    improved = [c(k, PAPER_IMPROVED) for k in (*SOURCE_ROWS, *CUCKOO_ROWS, "far-start")]
     gso_rates = ", ".join(f"{_label(repro, s.key)} {_pct(c(s.key, 'gso'))}" for s in repro.scenarios)
     lo_c, hi_c = min(x.success_rate for x in classical), max(x.success_rate for x in classical)
     lo_i = min(x.success_rate for x in improved)
     ratio_t1 = [
-        PAPER_TABLE_1[k][1] / (c(k, "improved").median_search_time_h or float("nan")) for k in SOURCE_ROWS
+        PAPER_TABLE_1[k][1] / (c(k, PAPER_IMPROVED).median_search_time_h or float("nan")) for k in SOURCE_ROWS
     ]
-    i2, i7 = c("sources-1-2", "improved"), c("sources-1-7", "improved")
+    i2, i7 = c("sources-1-2", PAPER_IMPROVED), c("sources-1-7", PAPER_IMPROVED)
     grow = (i7.median_search_time_h or 0) / (i2.median_search_time_h or 1)
-    ten = c("cuckoos-10", "improved")
+    ten = c("cuckoos-10", PAPER_IMPROVED)
     end = facts.get("fig4_end_generation", "?")
     fig4_trial = facts.get("fig4_trial", "?")
     o4 = repro.oracle["sources-1-4"]
     gso_x = _multiples(repro, "gso")
-    imp_x = _multiples(repro, "improved")
+    imp_x = _multiples(repro, PAPER_IMPROVED)
+    new_x = _multiples(repro, "improved")
+    new = [c(k, "improved") for k in (*SOURCE_ROWS, *CUCKOO_ROWS, "far-start")]
+    lo_n = min(x.success_rate for x in new)
+    n4, p4 = c("sources-1-4", "improved"), c("sources-1-4", PAPER_IMPROVED)
     paper_classical = {**PAPER_TABLE_1, **PAPER_TABLE_3}
     cl_ratios = [
         paper_classical[k][0] / t
@@ -662,10 +724,15 @@ The whole run, {len(repro.cells)} cells of {repro.trials} trials and every figur
         "  From the far start the swarm never leaves its corner and finds only source 4, which lies",
         "  in it; with 10 robots (16 m apart, beyond the 10 m sensing range) almost nothing clusters.",
         "  Its ranges were not tuned to win: `docs/algorithm.md` lists the few settings tried.",
-        f"- **The improved CSA meets it in every scenario** (at least {lo_i:.0%} of trials) at",
+        "- **The paper-faithful improved CSA (`improved-paper`) meets it in every scenario**",
+        f"  (at least {lo_i:.0%} of trials) at"
         f"  {imp_x[0]:.0f}-{imp_x[1]:.0f}x the oracle's time: every generation costs the longest Lévy",
         "  flight of the whole swarm, and robots keep being sent to the current best from wherever",
         "  they are.",
+        f"- **The default improved CSA (`improved`, beyond the paper) meets it in** at least {lo_n:.0%}",
+        f"  of the trials of every scenario at {new_x[0]:.1f}-{new_x[1]:.1f}x the oracle's time",
+        "  (sources 1-4:"
+        f"  {_h(n4)} against {_h(p4)} for `improved-paper`); see [Beyond the paper](#beyond-the-paper).",
         f"- **The classical CSA** meets its easier, one-source requirement in {lo_c:.0%}-{hi_c:.0%}",
         "  of trials (see below); its per-source recall shows where its swarm settled instead.",
         "",
@@ -730,4 +797,4 @@ The whole run, {len(repro.cells)} cells of {repro.trials} trials and every figur
         "CSA's cells take about a second each. All cells share one process pool. Measured while other",
         "jobs loaded the machine (load average 3-4), the same run took 92-135 s (2026-12-13).",
     ]
-    return "\n".join(out) + "\n"
+    return "\n".join(out) + "\n" + beyond_block(previous)

@@ -11,6 +11,7 @@ import numpy as np
 from planner.engine.cuckoo import Targets
 from planner.engine.geometry import FloatArray
 from planner.fleets.base import FlightReport
+from planner.fleets.path import straight_path_samples
 from planner.world.plume import Plume
 from planner.world.sensor import SensorModel
 
@@ -38,6 +39,7 @@ class SimFleet:
         self.launch = None if launch is None else np.asarray(launch, dtype=float)
         self._ids: tuple[int, ...] = ()
         self._positions = np.empty((0, 2))
+        self._path_rng = rng.spawn(1)[0]  # path readings draw apart: the nest readings' stream is unchanged
 
     @property
     def positions(self) -> dict[int, FloatArray]:
@@ -57,7 +59,10 @@ class SimFleet:
         self._ids, self._positions = targets.robot_ids, goal
         readings = self.sensor.read(self.plume(goal), self.rng)
         elapsed = float(distances.max(initial=0.0)) / self.speed
-        return FlightReport(targets.robot_ids, goal, readings, distances, elapsed)
+        path = straight_path_samples(
+            targets.robot_ids, origin, goal, self.plume, self.sensor, self._path_rng, self.speed / 4.0
+        )
+        return FlightReport(targets.robot_ids, goal, readings, distances, elapsed, path=path)
 
     def close(self) -> None:
         self._ids, self._positions = (), np.empty((0, 2))

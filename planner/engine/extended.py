@@ -1,0 +1,199 @@
+"""The default ``improved`` engine: the paper's improved CSA with short generations, local bests,
+coverage-driven exploration and the readings taken along each flight.
+
+The paper charges a generation its slowest flight (t_total = sum_g max_i D_i,g / speed), and
+its search sends every robot to one global best (7) and expelled robots on long Lévy flights,
+so almost every generation costs a long flight and the sources are found one after another.
+Here each robot works the best gas nest near itself, robots with nothing near sweep the cells
+no one has sampled, and no flight is longer than ``flight_cap``. Declaration (9), merging (10)
+and T0 (8) are the paper's. With every extension off this is exactly ``improved-paper``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.optimize import linear_sum_assignment
+
+from planner.engine.geometry import FloatArray
+from planner.engine.improved import ImprovedCSA
+from planner.engine.levy import cap_length, levy_steps
+from planner.engine.territory import AreaExhausted, free_fallback_points
+
+
+def neighbourhood_radius(n_hat: int, robots: int, area: float) -> float:
+    """Twice the radius of the disc that holds N-hat robots of a uniform swarm on average."""
+    return 2.0 * float(np.sqrt(n_hat * area / (np.pi * robots)))
+
+
+def cap_flights(origins: FloatArray, targets: FloatArray, cap: float | None) -> FloatArray:
+    """Bring every target to at most ``cap`` metres from its origin along the straight line."""
+    if cap is None:
+        return targets
+    return origins + cap_length(targets - origins, cap)
+
+
+class ExtendedCSA(ImprovedCSA):
+    """Wu & Wang's improved CSA with the measured changes of docs/algorithm.md, "Beyond the paper"."""
+
+    def _init_extension(self) -> None:
+        super()._init_extension()
+        ext = self.config.extensions
+        self._extended = bool(ext.flight_cap or ext.local_best or ext.coverage)
+        self._cell = self.config.territory_side / 2
+        self._shape = (
+            max(1, int(np.ceil(self.area.height / self._cell))),
+            max(1, int(np.ceil(self.area.width / self._cell))),
+        )
+        self.visited = np.zeros(self._shape, dtype=bool)
+        """Coverage cells (side b/2) in which some reading has been taken."""
+        iy, ix = np.indices(self._shape)
+        self._cell_centres = np.column_stack(
+            [
+                np.minimum(self.area.x_min + (ix.ravel() + 0.5) * self._cell, self.area.x_max),
+                np.minimum(self.area.y_min + (iy.ravel() + 0.5) * self._cell, self.area.y_max),
+            ]
+        )
+        self.nest_generation = np.zeros(len(self.robot_ids), dtype=np.int64)
+        """The generation in which each nest was last rebuilt or improved."""
+        self.radius = ext.local_radius or neighbourhood_radius(
+            self.config.n_hat, len(self.robot_ids), self.area.area
+        )
+
+    # -- what the robots learn -----------------------------------------------------------------
+
+    def tell(self, robot_ids, positions: ArrayLike, readings: ArrayLike) -> None:  # type: ignore[no-untyped-def]
+        super().tell(robot_ids, positions, readings)
+        self._visit(self.positions[np.isfinite(self.positions).all(axis=1)])
+
+    def observe_path(self, robot_ids, positions: ArrayLike, readings: ArrayLike) -> None:  # type: ignore[no-untyped-def]
+        """Each robot's best reading on the way replaces its nest if it is better; the cells are covered."""
+        if not self.config.extensions.path_readings or len(robot_ids) == 0:
+            return
+        pos = np.asarray(positions, dtype=float).reshape(-1, 2)
+        values = np.asarray(readings, dtype=float).reshape(-1)
+        valid = np.isfinite(values) & np.isfinite(pos).all(axis=1)
+        idx = np.array([self._index[int(r)] for r in robot_ids], dtype=np.intp)[valid]
+        pos, values = pos[valid], values[valid]
+        self._visit(pos)
+        if len(idx) == 0:
+            return
+        order = np.lexsort((-values, idx))  # per robot, its best sample first
+        idx, pos, values = idx[order], pos[order], values[order]
+        first = np.r_[True, idx[1:] != idx[:-1]]
+        idx, pos, values = idx[first], pos[first], values[first]
+        better = values > self.nest_fitness[idx]
+        self.nest_positions[idx[better]] = pos[better]
+        self.nest_fitness[idx[better]] = values[better]
+        self.nest_generation[idx[better]] = self.generation
+        self.samples += int(valid.sum())
+        self._version += 1
+
+    def _update_nests(self, idx: NDArray[np.intp], pos: FloatArray, values: FloatArray) -> None:
+        before = self.nest_positions[idx].copy()
+        super()._update_nests(idx, pos, values)
+        moved = (self.nest_positions[idx] != before).any(axis=1)
+        self.nest_generation[idx[moved]] = self.generation + 1  # the generation being told
+
+    @property
+    def _group_size(self) -> int:
+        return max(self.config.n_hat, self.config.extensions.min_group)
+
+    def _group_peak(self, members: NDArray[np.intp]) -> tuple[FloatArray, float] | None:
+        if not self.config.extensions.peak_declaration:
+            return super()._group_peak(members)
+        centre = self.positions[members[np.argmax(self.readings[members])]]
+        fitness = np.where(self._eligible_nests(), self.nest_fitness, -np.inf)
+        offset = np.abs(np.nan_to_num(self.nest_positions) - centre).max(axis=1)
+        near = offset <= self.config.territory_side / 2
+        fitness = np.where(near, fitness, -np.inf)
+        k = int(np.argmax(fitness))
+        if not np.isfinite(fitness[k]) or self.nest_generation[k] >= self.generation:
+            return None
+        return self.nest_positions[k], float(fitness[k])
+
+    def _visit(self, points: FloatArray) -> None:
+        if len(points) == 0:
+            return
+        cells = np.floor((points - self.area.lower) / self._cell).astype(int)
+        iy = np.clip(cells[:, 1], 0, self._shape[0] - 1)
+        ix = np.clip(cells[:, 0], 0, self._shape[1] - 1)
+        self.visited[iy, ix] = True
+
+    # -- where the robots fly ------------------------------------------------------------------
+
+    def _propose(self, idx: NDArray[np.intp]) -> FloatArray:
+        if not self._extended:
+            return super()._propose(idx)
+        cfg, ext = self.config, self.config.extensions
+        origins = self.positions[idx]
+        unit = levy_steps(self.rng, (len(idx), 2), cfg.beta)
+        attractor = self._attractors(idx)
+        has = attractor >= 0
+        targets = origins + cfg.explore_step * unit  # the random walk (5)
+        centre = self.nest_positions[attractor[has]]
+        targets[has] = centre + cfg.exploit_step * unit[has]  # (7) around the local best
+        own = has.copy()
+        own[has] = attractor[has] == idx[has]
+        targets[own] = self.nest_positions[idx[own]]
+        if ext.coverage:
+            idle = ~has | self.in_territory(self.area.clip(targets))
+            targets[idle] = self._coverage_targets(origins[idle], targets[idle])
+        return cap_flights(origins, self.area.clip(targets), ext.flight_cap)
+
+    def _attractors(self, idx: NDArray[np.intp]) -> NDArray[np.intp]:
+        """For each robot, the index of the best gas nest in T0 it works around, or -1."""
+        fitness = np.where(self._eligible_nests(), self.nest_fitness, -np.inf)
+        gas = np.flatnonzero(fitness >= self.config.gas_threshold)
+        if len(gas) == 0:
+            return np.full(len(idx), -1, dtype=np.intp)
+        if not self.config.extensions.local_best:
+            return np.full(len(idx), gas[np.argmax(fitness[gas])], dtype=np.intp)
+        d = np.linalg.norm(self.positions[idx, None, :] - self.nest_positions[None, gas, :], axis=-1)
+        score = np.where(d <= self.radius, fitness[gas][None, :], -np.inf)
+        pick = score.argmax(axis=1)
+        return np.where(np.isfinite(score[np.arange(len(idx)), pick]), gas[pick], -1)
+
+    def _coverage_targets(self, origins: FloatArray, fallback: FloatArray) -> FloatArray:
+        """Distinct unsampled free cells, nearest first (an assignment); ``fallback`` once all are sampled."""
+        open_cells = self._cell_centres[~self.visited.ravel()]
+        if len(self._centres):
+            open_cells = open_cells[~self.in_territory(open_cells)]
+        if len(open_cells) == 0 or len(origins) == 0:
+            return fallback
+        cost = np.linalg.norm(origins[:, None, :] - open_cells[None, :, :], axis=-1)
+        rows, cols = linear_sum_assignment(cost)
+        out = open_cells[cost.argmin(axis=1)]
+        out[rows] = open_cells[cols]
+        return out
+
+    def _constrain(self, targets: FloatArray) -> FloatArray:
+        """Expulsion: the paper's Lévy flight, or (short generations) the nearest free point."""
+        if not self._extended:
+            return super()._constrain(targets)
+        inside = self.in_territory(targets)
+        if not inside.any():
+            return targets
+        free = free_fallback_points(self.area, self._centres, self.config.territory_side)
+        if len(free) == 0:
+            raise AreaExhausted("territories cover the whole search area")
+        out = targets.copy()
+        nearest = np.linalg.norm(targets[inside, None, :] - free[None, :, :], axis=-1).argmin(axis=1)
+        out[inside] = free[nearest]
+        self.expelled += int(inside.sum())
+        return out
+
+    # -- serialisation -------------------------------------------------------------------------
+
+    def to_dict(self) -> dict[str, Any]:
+        data = super().to_dict()
+        data["visited"] = self.visited.tolist()
+        data["nest_generation"] = self.nest_generation.tolist()
+        return data
+
+    def _load(self, data: dict[str, Any]) -> None:
+        super()._load(data)
+        self.visited = np.array(data["visited"], dtype=bool).reshape(self._shape)
+        self.nest_generation = np.array(data["nest_generation"], dtype=np.int64)
