@@ -1,4 +1,7 @@
-"""Issue 2's acceptance table: 100 trials of every paper mission, classical and improved, one seed.
+"""Issue 2's acceptance table: 100 trials of every paper mission, classical and improved CSAs, one seed.
+
+The paper's improved-CSA figures stand beside ``improved-paper`` (the paper-faithful engine);
+``improved``, the default, goes beyond the paper (docs/algorithm.md) and has no paper figure.
 
     python benchmarks/acceptance.py [--trials 100] [--seed 1] [--jobs 2]
 
@@ -44,7 +47,8 @@ def main() -> None:
         mission = load_mission(MISSIONS / f"{name}.toml")
         for algorithm, paper_rate, paper_time in (
             ("classical", paper_c, time_c),
-            ("improved", paper_i, time_i),
+            ("improved-paper", paper_i, time_i),
+            ("improved", "beyond the paper", None),
         ):
             s = summarise(
                 algorithm, run_trials(with_algorithm(mission, algorithm), args.trials, args.seed, args.jobs)

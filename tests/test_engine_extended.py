@@ -171,7 +171,7 @@ def test_global_best_variant_sends_everyone_around_one_best():
 
 
 def test_path_readings_improve_nests_and_cover_cells():
-    e = engine(seed=0, robots=3)
+    e = engine(seed=0, robots=3, extensions=ExtensionsConfig(path_readings=True))
     t = e.ask()
     e.tell(t.robot_ids, [[1.0, 1.0], [25.0, 25.0], [49.0, 49.0]], [0.0, 0.5, 0.0])
     e.observe_path(
@@ -208,7 +208,11 @@ def test_a_pair_does_not_declare_three_do():
 
 def test_peak_declaration_waits_a_generation_and_declares_at_the_best_nest():
     e = engine(
-        seed=0, robots=5, n_hat=3, discovery_rate=0.0, extensions=ExtensionsConfig(peak_declaration=True)
+        seed=0,
+        robots=5,
+        n_hat=3,
+        discovery_rate=0.0,
+        extensions=ExtensionsConfig(peak_declaration=True, path_readings=True),
     )
     t = e.ask()
     e.tell(t.robot_ids, t.positions, np.zeros(5))
@@ -266,3 +270,25 @@ def test_default_meets_the_target_on_paper_4_sources_in_a_few_trials():
     results = [run_trial(m, 7, t) for t in range(20)]
     assert sum(r.success for r in results) >= 19
     assert median(r.search_time_h for r in results if r.success) <= 0.1
+
+
+def test_a_mission_sets_the_extensions_and_rejects_unknown_ones(tmp_path):
+    text = (MISSIONS / "paper-4-sources.toml").read_text()
+    good = text.replace("[stop]", "[algorithm.extensions]\nflight_cap = 6.0\ncoverage = false\n\n[stop]")
+    (tmp_path / "good.toml").write_text(good)
+    ext = load_mission(tmp_path / "good.toml").algorithm.extensions
+    assert (ext.flight_cap, ext.coverage, ext.local_best) == (6.0, False, True)
+    (tmp_path / "bad.toml").write_text(good.replace("coverage = false", "covrage = false"))
+    with pytest.raises(Exception, match="covrage"):
+        load_mission(tmp_path / "bad.toml")
+
+
+def test_the_declaration_gate_asks_for_a_multiple_of_the_threshold():
+    group = np.array([[20.0, 20.0], [21.0, 20.0], [20.0, 21.0]])
+    for gate, declared in ((1.0, 1), (2.0, 0)):
+        e = engine(seed=0, robots=3, n_hat=3, extensions=ExtensionsConfig(declare_gate=gate))
+        t = e.ask()
+        e.tell(t.robot_ids, t.positions, np.zeros(3))
+        e.ask()
+        e.tell(t.robot_ids, group, [0.5, 0.4, 0.3])  # gas (>= 0.3), below 2 x 0.3
+        assert len(e.territories) == declared

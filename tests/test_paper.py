@@ -8,12 +8,15 @@ from pathlib import Path
 import pytest
 
 from planner.experiments.paper import (
+    ALGORITHMS,
     CUCKOO_ROWS,
     GSO_MAX_GENERATIONS,
     SOURCE_ROWS,
+    VARIANTS,
     cell_mission,
     n_hat_for,
     paper_scenarios,
+    replace_beyond_block,
     results_markdown,
     run_reproduction,
     search_snapshots,
@@ -50,13 +53,28 @@ def tiny():
 
 
 def test_tiny_reproduction_fills_every_cell_and_the_report(tiny):
-    assert len(tiny.cells) == 9 * 3 and len(tiny.oracle) == 9
+    assert len(tiny.cells) == 9 * len(ALGORITHMS) and len(tiny.oracle) == 9
     assert all(c.summary.trials == 2 for c in tiny.cells.values())
     assert all(len(c.summary.per_source_recall) == 4 for k, c in tiny.cells.items() if k[0] == "far-start")
     text = results_markdown(tiny, "python benchmarks/paper.py --trials 2", {"fig4_end_generation": 1}, 1.0)
     for heading in ("Figure 5", "Figure 7", "Table 1", "Table 2", "Table 3", "Table 4", "oracle", "GSO"):
         assert heading in text
     assert "0.8376" in text and "72%" in text  # the paper's figures beside ours
+    assert "improved-paper" in text and "beyond the paper" in text
+    kept = replace_beyond_block(text, "## Beyond the paper\n\nthe variants' table")
+    again = results_markdown(tiny, "python benchmarks/paper.py --trials 2", {}, 1.0, previous=kept)
+    assert again.count("the variants' table") == 1 and again.count("## Beyond the paper") == 1
+
+
+def test_variants_are_the_default_engine_with_one_change():
+    base = load_mission(MISSIONS / "paper-4-sources.toml")
+    for label, (name, extensions) in VARIANTS.items():
+        config = cell_mission(base, label).algorithm
+        assert (config.name, config.extensions) == (name, extensions)
+        assert dataclasses.replace(
+            config, name=base.algorithm.name, extensions=base.algorithm.extensions
+        ) == (base.algorithm)
+    assert cell_mission(base, "improved-paper").algorithm.name == "improved-paper"
 
 
 def test_same_seed_same_numbers(tiny):

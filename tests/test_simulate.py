@@ -92,7 +92,7 @@ def test_improved_meets_the_strict_requirement_on_the_paper_scenario(paper4):
 
 
 def test_a_trial_that_never_meets_the_requirement_is_a_failure(paper4):
-    tiny_budget = dataclasses.replace(paper4, stop=StopRules(flight_time_budget_h=0.01))
+    tiny_budget = dataclasses.replace(paper4, stop=StopRules(flight_time_budget_h=0.001))
     r = run_trial(tiny_budget, 1, 0)
     assert not r.success and r.stop_reason == StopReason.BUDGET.value
 

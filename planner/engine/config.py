@@ -65,12 +65,16 @@ class ExtensionsConfig:
     coverage: bool = True
     """Robots with no gas nest within reach (and expelled robots) fly toward the nearest cell not
     yet sampled (cells of b/2, distinct cells per robot) instead of the random walk (5)."""
-    path_readings: bool = True
-    """Readings taken along each flight (``observe_path``) update the nests and the coverage."""
+    path_readings: bool = False
+    """Readings taken along each flight (``observe_path``) update the nests and the coverage.
+    Off by default: measured, it saved little time and cost accuracy with 10 robots."""
     min_group: Annotated[int, Ge(1)] = 3
     """A group declares only with at least max(N-hat, min_group) robots. With N-hat = 2 (the
     paper's 12% rule at 10 robots) a pair that meets on a plume's tail declares before anyone
     has sampled upwind of it; a third robot is one more generation of sampling around the best."""
+    declare_gate: Annotated[float, Ge(1)] = 1.0
+    """A group declares only where its best reading is at least this multiple of ``gas_threshold``
+    (1: the gas gate as it is)."""
     peak_declaration: bool = False
     """A group declares its square at the best nest in T0 within b/2 of its best member (the
     swarm's memory, path readings included, not only where the members stand now), and only

@@ -102,15 +102,17 @@ class ExtendedCSA(ImprovedCSA):
         return max(self.config.n_hat, self.config.extensions.min_group)
 
     def _group_peak(self, members: NDArray[np.intp]) -> tuple[FloatArray, float] | None:
+        gate = self.config.extensions.declare_gate * self.config.gas_threshold
         if not self.config.extensions.peak_declaration:
-            return super()._group_peak(members)
+            peak = super()._group_peak(members)
+            return None if peak is None or peak[1] < gate else peak
         centre = self.positions[members[np.argmax(self.readings[members])]]
         fitness = np.where(self._eligible_nests(), self.nest_fitness, -np.inf)
         offset = np.abs(np.nan_to_num(self.nest_positions) - centre).max(axis=1)
         near = offset <= self.config.territory_side / 2
         fitness = np.where(near, fitness, -np.inf)
         k = int(np.argmax(fitness))
-        if not np.isfinite(fitness[k]) or self.nest_generation[k] >= self.generation:
+        if fitness[k] < gate or self.nest_generation[k] >= self.generation:
             return None
         return self.nest_positions[k], float(fitness[k])
 

@@ -90,9 +90,10 @@ VARIANTS: dict[str, tuple[str, ExtensionsConfig]] = {
     "improved, no flight cap": ("improved", variant_extensions(dict(flight_cap=None))),
     "improved, global best": ("improved", variant_extensions(dict(local_best=False))),
     "improved, no coverage": ("improved", variant_extensions(dict(coverage=False))),
-    "improved, no path readings": ("improved", variant_extensions(dict(path_readings=False))),
+    "improved + path readings": ("improved", variant_extensions(dict(path_readings=True))),
     "improved, groups of N-hat": ("improved", variant_extensions(dict(min_group=1))),
     "improved + peak declaration": ("improved", variant_extensions(dict(peak_declaration=True))),
+    "improved + gas gate 2x": ("improved", variant_extensions(dict(declare_gate=2.0))),
 }
 """Ablations of the default engine for benchmarks/beyond_paper.py: each label is an engine name
 and its extensions (the default with one change, or the paper with only the flight cap)."""

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from planner.engine.cuckoo import Targets
-from planner.fleets.base import FlightReport
+from planner.fleets.base import FlightReport, PathSamples
 from planner.log.records import GenerationRecord
 
 
@@ -44,6 +44,12 @@ class LogExhausted(Exception):
     """The engine asked for a generation the log does not have (it ended early or the run goes on)."""
 
 
+def path_samples(path: dict) -> PathSamples:
+    """The logged readings along the flights, as the flying fleet reported them."""
+    positions = np.array(path["positions"], dtype=float).reshape(-1, 2)
+    return PathSamples(tuple(int(i) for i in path["robot_ids"]), positions, np.array(path["readings"], float))
+
+
 class ReplayFleet:
     def __init__(self, generations: Sequence[GenerationRecord]) -> None:
         self.generations = list(generations)
@@ -63,6 +69,7 @@ class ReplayFleet:
             np.array(rec.distances, dtype=float),
             rec.elapsed_s,
             rec.rejoined,
+            None if rec.path is None else path_samples(rec.path),
         )
 
     def close(self) -> None:

@@ -136,6 +136,11 @@ GENERATION_SCHEMA: dict[str, Any] = {
         },
         "territories": {"type": "array", "items": {"type": "object"}},
         "declared_sources": {"type": "array", "items": {"type": "object"}},
+        "path": {
+            "type": ["object", "null"],
+            "description": "Readings along the flights (FlightReport.path), when the fleet took them.",
+            "properties": {"robot_ids": _IDS, "positions": _POINTS, "readings": _NUMBERS},
+        },
     },
     "required": [
         "generation",
@@ -245,6 +250,8 @@ class GenerationRecord:
     best: dict[str, Any] | None = None
     territories: tuple[dict[str, Any], ...] = ()
     declared_sources: tuple[dict[str, Any], ...] = ()
+    path: dict[str, Any] | None = None
+    """The readings along the flights ({robot_ids, positions, readings}), so a replay is told them too."""
 
     @property
     def lost(self) -> tuple[int, ...]:
@@ -267,6 +274,7 @@ class GenerationRecord:
             "best": self.best,
             "territories": list(self.territories),
             "declared_sources": list(self.declared_sources),
+            "path": self.path,
         }
 
     @classmethod
@@ -288,6 +296,7 @@ class GenerationRecord:
             best=data.get("best"),
             territories=tuple(data.get("territories", ())),
             declared_sources=tuple(data.get("declared_sources", ())),
+            path=data.get("path"),
         )
 
 

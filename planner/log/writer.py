@@ -252,6 +252,13 @@ def generation_record(g: Generation, engine: ClassicalCSA, mission: Mission) -> 
         else {"position": [float(best[0][0]), float(best[0][1])], "reading": float(best[1])},
         territories=territories,
         declared_sources=tuple(declared_sources(engine, mission)),
+        path=None
+        if g.report.path is None
+        else {
+            "robot_ids": [int(i) for i in g.report.path.robot_ids],
+            "positions": [[float(x), float(y)] for x, y in g.report.path.positions],
+            "readings": [float(v) for v in g.report.path.readings],
+        },
     )
 
 
