@@ -189,21 +189,22 @@ def test_path_readings_improve_nests_and_cover_cells():
     assert paper.nest_fitness.max() == 0.0  # the paper's search ignores them
 
 
+def territories_after(e, positions, readings):
+    """Deploy with no gas, then tell one generation at ``positions``: the territories declared."""
+    t = e.ask()
+    e.tell(t.robot_ids, t.positions, np.zeros(len(t.robot_ids)))
+    e.ask()
+    e.tell(t.robot_ids, positions, readings)
+    return e.territories
+
+
 def test_a_pair_does_not_declare_three_do():
-    pos = np.array([[20.0, 20.0], [21.0, 20.0], [40.0, 40.0]])
+    pair = [[20.0, 20.0], [21.0, 20.0], [40.0, 40.0]]
     for min_group, declared in ((3, 0), (2, 1)):
         e = engine(seed=0, robots=3, n_hat=2, extensions=ExtensionsConfig(min_group=min_group))
-        t = e.ask()
-        e.tell(t.robot_ids, t.positions, np.zeros(3))
-        e.ask()
-        e.tell(t.robot_ids, pos, [1.0, 0.8, 0.0])
-        assert len(e.territories) == declared
-    e = engine(seed=0, robots=3, n_hat=2)
-    t = e.ask()
-    e.tell(t.robot_ids, t.positions, np.zeros(3))
-    e.ask()
-    e.tell(t.robot_ids, [[20.0, 20.0], [21.0, 20.0], [20.0, 21.0]], [1.0, 0.8, 0.5])
-    assert len(e.territories) == 1
+        assert len(territories_after(e, pair, [1.0, 0.8, 0.0])) == declared
+    three = [[20.0, 20.0], [21.0, 20.0], [20.0, 21.0]]
+    assert len(territories_after(engine(seed=0, robots=3, n_hat=2), three, [1.0, 0.8, 0.5])) == 1
 
 
 def test_peak_declaration_waits_a_generation_and_declares_at_the_best_nest():
@@ -284,11 +285,7 @@ def test_a_mission_sets_the_extensions_and_rejects_unknown_ones(tmp_path):
 
 
 def test_the_declaration_gate_asks_for_a_multiple_of_the_threshold():
-    group = np.array([[20.0, 20.0], [21.0, 20.0], [20.0, 21.0]])
+    group = [[20.0, 20.0], [21.0, 20.0], [20.0, 21.0]]
     for gate, declared in ((1.0, 1), (2.0, 0)):
         e = engine(seed=0, robots=3, n_hat=3, extensions=ExtensionsConfig(declare_gate=gate))
-        t = e.ask()
-        e.tell(t.robot_ids, t.positions, np.zeros(3))
-        e.ask()
-        e.tell(t.robot_ids, group, [0.5, 0.4, 0.3])  # gas (>= 0.3), below 2 x 0.3
-        assert len(e.territories) == declared
+        assert len(territories_after(e, group, [0.5, 0.4, 0.3])) == declared  # gas, below 2 x 0.3
