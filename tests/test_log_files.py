@@ -138,7 +138,7 @@ def test_the_mcap_reader_opens_the_log_with_its_summary_and_every_schema_is_json
         assert attachments[0].data == SITE.read_bytes()
         metadata = {m.name: m.metadata for m in reader.iter_metadata()}
         assert metadata[r.RUN_METADATA]["seed"] == "5"
-        assert json.loads(metadata[r.PARAMETERS_METADATA]["algorithm"])["name"] == "improved"
+        assert json.loads(metadata[r.PARAMETERS_METADATA]["algorithm"])["name"] == "improved-paper"
 
 
 def test_location_fixes_validate_against_foxglove_published_schema(simulated):
