@@ -2,8 +2,9 @@
 
     python benchmarks/sweep_k_threshold.py [--mission missions/paper-4-sources.toml] [--trials 100]
 
-Every cell runs the same trials (same seed) of the improved CSA with one parameter changed from
-the mission file; prints a Markdown table. docs/algorithm.md quotes its output.
+Every cell runs the same trials (same seed) of the paper-faithful improved CSA (``improved-paper``,
+``--algorithm improved`` for the default) with one parameter changed from the mission file;
+prints a Markdown table. docs/algorithm.md quotes its output.
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import dataclasses
 import os
 from pathlib import Path
 
-from planner.experiments.montecarlo import run_trials, summarise
+from planner.experiments.montecarlo import run_trials, summarise, with_algorithm
 from planner.mission import load_mission
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -25,12 +26,13 @@ def main() -> None:
     parser.add_argument("--trials", type=int, default=100)
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    parser.add_argument("--algorithm", default="improved-paper", choices=["improved-paper", "improved"])
     args = parser.parse_args()
-    mission = load_mission(args.mission)
+    mission = with_algorithm(load_mission(args.mission), args.algorithm)
     cells = [("declaration_period", k) for k in (1, 3, 5, 10, 20)]
     cells += [("gas_threshold", g) for g in (0.05, 0.1, 0.2, 0.3, 0.5, 1.0)]
     cells += [("settle_generations", s) for s in (0, 3, 6)]
-    print(f"{Path(args.mission).name}, improved CSA, {args.trials} trials per cell, seed {args.seed}\n")
+    print(f"{Path(args.mission).name}, {args.algorithm}, {args.trials} trials per cell, seed {args.seed}\n")
     print(
         "| parameter | value | success (95% Wilson) | median search time h "
         "| mean loc. error m | false / trial |"
@@ -40,7 +42,7 @@ def main() -> None:
         variant = dataclasses.replace(
             mission, algorithm=dataclasses.replace(mission.algorithm, **{key: value})
         )
-        s = summarise("improved", run_trials(variant, args.trials, args.seed, args.jobs))
+        s = summarise(args.algorithm, run_trials(variant, args.trials, args.seed, args.jobs))
         low, high = s.success_rate_ci95
         median = "-" if s.median_search_time_h is None else f"{s.median_search_time_h:.3f}"
         error = "-" if s.mean_localisation_error_m is None else f"{s.mean_localisation_error_m:.2f}"
