@@ -68,7 +68,8 @@ def test_an_ideal_world_time_stepped_reads_what_the_fast_path_reads(how: str) ->
         # the slowest robot's flight, then its dwell, on the 4 Hz grid
         expected = math.ceil((a.elapsed_s + flight.dwell_s) / 0.25 - 1e-9) * 0.25
         assert b.elapsed_s == pytest.approx(max(expected, 0.75))
-        assert a.path is None and len(b.path.readings) == round(b.elapsed_s / 0.25) * len(points)
+        assert a.path is not None  # the fast path reads along the way too (planner/fleets/path.py)
+        assert len(b.path.readings) == round(b.elapsed_s / 0.25) * len(points)
 
 
 def test_a_whole_ideal_mission_time_stepped_makes_the_same_search() -> None:

@@ -15,6 +15,7 @@ from planner.engine.cuckoo import Targets
 from planner.engine.geometry import FloatArray
 from planner.fleets.base import FlightReport, PathSamples
 from planner.fleets.nest import nest_reading
+from planner.fleets.path import straight_path_samples
 from planner.mission.schema import Flight
 from planner.world.field import GasField
 from planner.world.navigation import NavigationModel, arrival_points, gps_start, gps_step
@@ -72,6 +73,7 @@ class SimFleet:
         """Row of each robot in the per-robot world state below."""
         self._sensor_state = SensorState(np.empty(0), np.empty(0))
         self._gps_error = np.empty((0, 2))
+        self._path_rng = rng.spawn(1)[0]  # path readings draw apart: the nest readings' stream is unchanged
 
     @property
     def plume(self) -> GasField:
@@ -97,7 +99,10 @@ class SimFleet:
         self._ids, self._positions = targets.robot_ids, goal
         readings = self.sensor.read(self.field.concentration(goal, self.time_s), self.rng)
         elapsed = float(distances.max(initial=0.0)) / self.speed
-        return FlightReport(targets.robot_ids, goal, readings, distances, elapsed)
+        path = straight_path_samples(
+            targets.robot_ids, origin, goal, self.field, self.sensor, self._path_rng, self.speed * self.dt
+        )
+        return FlightReport(targets.robot_ids, goal, readings, distances, elapsed, path=path)
 
     # -- the time-stepped world -------------------------------------------------------------------
 
