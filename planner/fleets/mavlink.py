@@ -201,7 +201,11 @@ class MavlinkFleet:
                 kind = msg.get_type()
                 if kind == "STATUSTEXT":
                     self.events(f"vehicle {sysid}: {tracker.status_texts[-1]}")
-                elif kind == "COMMAND_ACK" and msg.result not in _ACCEPTABLE:
+                elif (
+                    kind == "COMMAND_ACK"
+                    and msg.result not in _ACCEPTABLE
+                    and not (msg.command == protocol.mav.MAV_CMD_NAV_TAKEOFF and not tracker.armed)
+                ):  # a takeoff behind a refused arm says nothing new
                     self._refusals.setdefault(sysid, []).append(msg)
             if tracker.time_s is not None:
                 self._update_rate(sysid, wall, tracker.time_s)
@@ -359,8 +363,10 @@ class MavlinkFleet:
     def prepare(self) -> None:
         """Speed, GUIDED, arm (retrying while refused), take off at once, climb to each layer.
 
-        Each step is driven by the autopilot's COMMAND_ACK, not by its next heartbeat: ArduCopter
-        disarms 10 s after arming on the ground, and the takeoff must come before that.
+        Each step is driven by the autopilot's COMMAND_ACK, not by its next heartbeat. ArduCopter
+        disarms 10 s after arming on the ground, so the takeoff goes out right behind the arm
+        command, in the same burst (the autopilot handles them in order): waiting for the arm's
+        ACK first loses that race whenever the ground station runs a few seconds late.
         """
         for sysid in self.active:
             self._send(sysid, protocol.change_speed(sysid, self.speed))
@@ -386,24 +392,25 @@ class MavlinkFleet:
                             sysid, protocol.set_mode(sysid, protocol.GUIDED), protocol.mav.MAV_CMD_DO_SET_MODE
                         )
                 if stage[sysid] == "arm":
-                    if t.acks.get(protocol.mav.MAV_CMD_COMPONENT_ARM_DISARM) == accepted:
+                    climbing = t.armed and (t.relative_alt or 0.0) >= 0.5  # its takeoff ACK was lost
+                    if t.acks.get(protocol.mav.MAV_CMD_NAV_TAKEOFF) == accepted or climbing:
+                        # the vehicle's own clock, not the extrapolation: a loaded mock runs late
+                        stage[sysid], takeoff_at[sysid] = "climb", t.time_s or 0.0
+                    elif due >= ARM_RETRY_S:
+                        if not t.armed:
+                            send(sysid, protocol.arm(sysid), protocol.mav.MAV_CMD_COMPONENT_ARM_DISARM)
                         send(
                             sysid,
                             protocol.takeoff(sysid, self.altitude[sysid]),
                             protocol.mav.MAV_CMD_NAV_TAKEOFF,
                         )
-                        stage[sysid], takeoff_at[sysid] = "climb", now
-                    elif due >= ARM_RETRY_S:
-                        send(sysid, protocol.arm(sysid), protocol.mav.MAV_CMD_COMPONENT_ARM_DISARM)
                 elif stage[sysid] == "climb":
                     if t.relative_alt is not None and t.relative_alt >= self.altitude[sysid] - 0.5:
                         stage[sysid] = "up"
-                    elif t.acks.get(protocol.mav.MAV_CMD_NAV_TAKEOFF, accepted) != accepted or (
-                        now - takeoff_at[sysid] > 8.0 and (t.relative_alt or 0.0) < 0.5
-                    ):
-                        self.events(f"vehicle {sysid}: takeoff refused or not climbing; arming again")
+                    elif (t.relative_alt or 0.0) < 0.5 and (t.time_s or 0.0) - takeoff_at[sysid] > 8.0:
+                        self.events(f"vehicle {sysid}: not climbing after its takeoff; arming again")
                         stage[sysid] = "arm"
-                        send(sysid, protocol.arm(sysid), protocol.mav.MAV_CMD_COMPONENT_ARM_DISARM)
+                        last_sent.pop(sysid, None)
 
         step()
         budget = self.gs.arm_timeout_s + 120.0

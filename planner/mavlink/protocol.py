@@ -17,11 +17,12 @@ GCS_COMPONENT = mav.MAV_COMP_ID_MISSIONPLANNER
 STREAMS_HZ = {
     mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 4.0,
     mav.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT: 2.0,
-    mav.MAVLINK_MSG_ID_SYS_STATUS: 1.0,
+    mav.MAVLINK_MSG_ID_SYS_STATUS: 0.2,
 }
 """What the planner asks every vehicle to stream (ArduCopter streams nothing until asked): no more,
 since every extra stream costs radio bandwidth and, against a sped-up simulator, CPU. SYS_STATUS
-carries battery_remaining, which sends a vehicle home before its battery failsafe must."""
+carries battery_remaining, which sends a vehicle home before its battery failsafe must; every 5 s
+is plenty for a battery and keeps a sped-up fleet of mocks from crowding the ground station."""
 
 
 def heartbeat() -> Message:
