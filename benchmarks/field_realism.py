@@ -1,16 +1,19 @@
 """Field realism: success and search time with a lagging MOX sensor and GPS error, and what dwell
 and nest reading the planner needs to cope.
 
-    python benchmarks/field_realism.py [--part table|dwell|tau|navigation|all] [--trials 100] [--seed 1]
-        [--jobs N] [--budget-h 1.0] [--figure docs/figures/degradation-sensor-tau.png]
+    python benchmarks/field_realism.py [--part table|dwell|tau|navigation|puff|settled|turbulence|all ...]
+        [--trials 100] [--seed 1] [--jobs N] [--budget-h 1.0]
+        [--figure docs/figures/degradation-sensor-tau.png]
+        [--turbulence-figure docs/figures/degradation-turbulence.png]
 
 Every row runs the experiment harness (planner/experiments/montecarlo.py run_trials, the strict
 requirement, the same seeds) on a mission file changed only by the TOML tables of its condition and
 its flight rule, validated as a mission file is, and with the search-time budget set to
 ``--budget-h`` (1 h: 4.5 times the ideal median; failing trials run to the budget, and at the
 missions' own 5 h they would make the study too slow to rerun). Prints Markdown tables; docs/results.md
-("Field realism") quotes its output. A new condition is one line of CONDITIONS: the puff plume,
-once merged, is ``"puff": {"simulation": {"plume": {...the puff block...}}}``.
+("Field realism") quotes its output. A new condition is one line of CONDITIONS. Run it with
+``PYTHONPATH=.`` when another checkout of ``planner`` is installed (the script's directory, not the
+repository root, is on the path).
 """
 
 from __future__ import annotations
@@ -28,8 +31,20 @@ from planner.mission import Mission, parse_mission
 ROOT = Path(__file__).resolve().parent.parent
 MISSIONS = {name: ROOT / "missions" / f"{name}.toml" for name in ("paper-4-sources", "paper-7-sources")}
 
+PUFF_MISSION = ROOT / "missions" / "paper-4-sources-puff.toml"
+
+
+class Replace(dict):
+    """An override table that replaces the mission's table instead of merging into it."""
+
+
+PUFF = Replace(tomllib.loads(PUFF_MISSION.read_text(encoding="utf-8"))["simulation"]["plume"])
+"""The puff plume of missions/paper-4-sources-puff.toml (same wind, mean field shaped like the GDM)."""
+
 MOX = {"kind": "mox", "rise_s": 3.0, "decay_s": 16.0}
 """TGS2620-like: about 3 s rise and 16 s decay, power-law response (exponent 0.6), calibrated."""
+DATASHEET = {"sensor_rise_s": 3.0, "sensor_decay_s": 16.0, "sensor_response_exponent": 0.6}
+"""What the ground station knows of its sensor for ``nest_reading = "settled"`` (MOX's constants)."""
 GPS = {"gps_error_m": 1.0, "gps_correlation_s": 60.0, "imperfect_arrival": True}
 
 CONDITIONS: dict[str, dict] = {
@@ -37,16 +52,18 @@ CONDITIONS: dict[str, dict] = {
     "lag (MOX)": {"simulation": {"sensor": MOX}},
     "GPS error": {"simulation": {"navigation": GPS}},
     "lag + GPS": {"simulation": {"sensor": MOX, "navigation": GPS}},
-    # once the puff plume is merged, with PUFF its [simulation.plume] table:
-    # "puff + lag + GPS": {"simulation": {"plume": PUFF, "sensor": MOX, "navigation": GPS}},
+    "puff": {"simulation": {"plume": PUFF}},
+    "puff + lag + GPS": {"simulation": {"plume": PUFF, "sensor": MOX, "navigation": GPS}},
 }
 """Overrides of the mission's TOML, per condition."""
 
 FLIGHTS: dict[str, dict] = {
     "paper": {},
     "coping": {"flight": {"dwell_s": 20.0, "nest_reading": "max"}},
+    "settled": {"flight": {"dwell_s": 5.0, "nest_reading": "settled", **DATASHEET}},
 }
-"""The mission's own flight rule (dwell 1 s, mean of 3) and the one chosen by the dwell sweep."""
+"""The mission's own flight rule (dwell 1 s, mean of 3), the one chosen by the dwell sweep, and the
+lag-compensating reading with its dwell chosen by the settled sweep (``--part settled``)."""
 
 
 def merged(base: dict, *overrides: dict) -> dict:
@@ -54,10 +71,10 @@ def merged(base: dict, *overrides: dict) -> dict:
     out = copy.deepcopy(base)
     for override in overrides:
         for key, value in override.items():
-            if isinstance(value, dict) and isinstance(out.get(key), dict):
+            if isinstance(value, dict) and not isinstance(value, Replace) and isinstance(out.get(key), dict):
                 out[key] = merged(out[key], value)
             else:
-                out[key] = copy.deepcopy(value)
+                out[key] = dict(value) if isinstance(value, Replace) else copy.deepcopy(value)
     return out
 
 
@@ -148,10 +165,19 @@ def tau(args: argparse.Namespace) -> None:
             points.append(row(args, "paper-4-sources", f"decay tau {t:g} s", label, world, rule))
         curves[label] = points
     if args.figure:
-        plot(curves, Path(args.figure), args.trials)
+        plot(
+            curves,
+            Path(args.figure),
+            args.trials,
+            TAUS,
+            "sensor decay time constant tau_decay, s (rise = 3/16 of it)",
+            "paper-4-sources, MOX sensor + 1 m GPS error",
+        )
 
 
-def plot(curves: dict[str, list[dict]], path: Path, trials: int) -> None:
+def plot(
+    curves: dict[str, list[dict]], path: Path, trials: int, xs: tuple[float, ...], xlabel: str, title: str
+) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -164,10 +190,10 @@ def plot(curves: dict[str, list[dict]], path: Path, trials: int) -> None:
             [max(0.0, 100 * (p["success"] - p["low"])) for p in points],
             [max(0.0, 100 * (p["high"] - p["success"])) for p in points],
         ]
-        ax.errorbar(TAUS, y, yerr=err, marker="o", capsize=3, label=label)
-    ax.set_xlabel("sensor decay time constant tau_decay, s (rise = 3/16 of it)")
+        ax.errorbar(xs, y, yerr=err, marker="o", capsize=3, label=label)
+    ax.set_xlabel(xlabel)
     ax.set_ylabel(f"trials finding all 4 sources, % (n = {trials})")
-    ax.set_title("paper-4-sources, MOX sensor + 1 m GPS error")
+    ax.set_title(title)
     ax.set_ylim(-5, 105)
     ax.grid(alpha=0.3)
     ax.legend()
@@ -177,17 +203,79 @@ def plot(curves: dict[str, list[dict]], path: Path, trials: int) -> None:
     print(f"\nwrote {path}")
 
 
+def puff(args: argparse.Namespace) -> None:
+    """The puff rows of the table, paper-4-sources only (the issue's goal; puff rows cost minutes)."""
+    print(f"\nPuff plume, paper-4-sources, {args.trials} trials each\n\n{HEADER}")
+    for condition, flight in (
+        ("puff", "paper"),
+        ("puff + lag + GPS", "coping"),
+        ("puff + lag + GPS", "settled"),
+        ("lag + GPS", "settled"),
+        ("GPS error", "settled"),
+    ):
+        row(args, "paper-4-sources", condition, flight, CONDITIONS[condition], FLIGHTS[flight])
+
+
+SETTLED_DWELLS = (2.0, 5.0, 10.0)
+
+
+def settled(args: argparse.Namespace) -> None:
+    """Dwell of the lag-compensating reading, with and without the puff plume."""
+    print(f"\nSettled reading against dwell, paper-4-sources, {args.trials} trials each\n\n{HEADER}")
+    for condition in ("lag + GPS", "puff + lag + GPS"):
+        for dwell_s in SETTLED_DWELLS:
+            rule = merged(FLIGHTS["settled"], {"flight": {"dwell_s": dwell_s}})
+            label = f"settled, dwell {dwell_s:g} s"
+            row(args, "paper-4-sources", condition, label, CONDITIONS[condition], rule)
+
+
+TURBULENCE = (0.0, 0.25, 0.5, 1.0)
+"""Puff turbulence intensities sigma_v / u of the degradation curve (the puff mission's is 0.5)."""
+
+
+def turbulence(args: argparse.Namespace) -> None:
+    """Success against the puff plume's turbulence: the plume alone, and with lag + GPS (settled)."""
+    print(f"\nTurbulence intensity, paper-4-sources, {args.trials} trials each\n\n{HEADER}")
+    curves: dict[str, list[dict]] = {}
+    for label, extra, flight in (
+        ("puff only, paper flight", {}, "paper"),
+        ("puff + lag + GPS, settled (dwell 5 s)", {"sensor": MOX, "navigation": GPS}, "settled"),
+    ):
+        points = []
+        for intensity in TURBULENCE:
+            plume = Replace(PUFF, turbulence_intensity=intensity)
+            world = {"simulation": {"plume": plume, **extra}}
+            condition = f"puff I = {intensity:g}" + (" + lag + GPS" if extra else "")
+            points.append(row(args, "paper-4-sources", condition, flight, world, FLIGHTS[flight]))
+        curves[label] = points
+    if args.turbulence_figure:
+        plot(
+            curves,
+            Path(args.turbulence_figure),
+            args.trials,
+            TURBULENCE,
+            "puff turbulence intensity sigma_v / u (mission: 0.5)",
+            "paper-4-sources, puff plume",
+        )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--part", choices=("table", "dwell", "tau", "navigation", "all"), default="all")
+    parts = ("table", "dwell", "tau", "navigation", "puff", "settled", "turbulence")
+    parser.add_argument("--part", choices=(*parts, "all"), nargs="+", default=["all"])
     parser.add_argument("--trials", type=int, default=100)
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--budget-h", type=float, default=1.0, help="search-time budget per trial (1 h)")
     parser.add_argument("--figure", default=str(ROOT / "docs" / "figures" / "degradation-sensor-tau.png"))
+    parser.add_argument(
+        "--turbulence-figure", default=str(ROOT / "docs" / "figures" / "degradation-turbulence.png")
+    )
     args = parser.parse_args()
-    for part, run in (("table", table), ("dwell", dwell), ("tau", tau), ("navigation", navigation)):
-        if args.part in (part, "all"):
+    runs = {"table": table, "dwell": dwell, "tau": tau, "navigation": navigation}
+    runs |= {"puff": puff, "settled": settled, "turbulence": turbulence}
+    for part, run in runs.items():
+        if part in args.part or "all" in args.part:
             run(args)
 
 

@@ -20,7 +20,7 @@ import numpy as np
 
 from planner.engine.cuckoo import Targets
 from planner.fleets.base import FlightReport, PathSamples
-from planner.fleets.nest import nest_reading
+from planner.fleets.nest import nest_reading, settled_for
 from planner.mavlink import protocol
 from planner.mavlink.link import Link, wait_readable
 from planner.mavlink.signing import SigningKey
@@ -382,16 +382,7 @@ class MavlinkFleet:
                     self.events(f"vehicle {rid}: left out of generation {targets.generation} ({what})")
         done = [rid for rid, f in flights.items() if f.done_s is not None and rid not in self.lost]
         report_pos = np.array([self.local_position(rid) for rid in done], dtype=float).reshape(-1, 2)
-        readings = np.array(
-            [
-                nest_reading(
-                    self.trackers[rid].gas_since(flights[rid].arrived_s)[-flight.samples_per_nest :],
-                    flight.nest_reading,
-                )
-                for rid in done
-            ],
-            dtype=float,
-        )
+        readings = np.array([self._nest(rid, flights[rid].arrived_s) for rid in done], dtype=float)
         distances = np.array(
             [math.dist(flights[rid].start_local, p) for rid, p in zip(done, report_pos, strict=True)]
         )
@@ -400,6 +391,15 @@ class MavlinkFleet:
         self._rejoined.clear()
         path = self._path_samples({rid: flights[rid].start_s for rid in done})
         return FlightReport(tuple(done), report_pos, readings, distances, float(elapsed), rejoined, path)
+
+    def _nest(self, rid: int, arrived_s: float) -> float:
+        """The flight's nest reading from vehicle ``rid``'s gas samples since it arrived."""
+        flight, gas = self.flight, self.trackers[rid].gas
+        if flight.nest_reading == "settled":
+            station = [s for s in gas if s.time_s >= arrived_s]
+            return float(settled_for(flight, [s.value for s in station], [s.time_s for s in station]))
+        values = self.trackers[rid].gas_since(arrived_s)[-flight.samples_per_nest :]
+        return float(nest_reading(values, flight.nest_reading))
 
     def _path_samples(self, since: dict[int, float]) -> PathSamples:
         """Every gas reading of the flight with the position the vehicle reported as it arrived."""

@@ -14,7 +14,7 @@ from numpy.typing import NDArray
 from planner.engine.cuckoo import Targets
 from planner.engine.geometry import FloatArray
 from planner.fleets.base import FlightReport, PathSamples
-from planner.fleets.nest import nest_reading
+from planner.fleets.nest import nest_reading, settled_for
 from planner.mission.schema import Flight
 from planner.world.field import GasField
 from planner.world.navigation import NavigationModel, arrival_points, gps_start, gps_step
@@ -37,7 +37,8 @@ class SimFleet:
     and a flight takes distance / speed seconds. Time-stepped: the robot stops where the navigation
     model puts it, samples every 1 / ``sample_rate_hz`` s on the way and on station, stays
     ``flight.dwell_s`` and at least ``flight.samples_per_nest`` samples on station, and reports the
-    ``flight.nest_reading`` of its last ``samples_per_nest`` samples at the position its GPS gives;
+    ``flight.nest_reading`` of its last ``samples_per_nest`` samples (for "settled": of all its
+    samples on station) at the position its GPS gives;
     the generation lasts until the slowest robot is done. ``time_stepped=None`` chooses by the world.
     """
 
@@ -147,9 +148,13 @@ class SimFleet:
         reported = true + errors
 
         robots = np.arange(len(ids))
-        last = self.flight.samples_per_nest
-        window = done[:, None] - 1 - np.arange(last)[None, :]  # (N, last) tick indices, 0-based
-        nest = nest_reading(readings[window, robots[:, None]], self.flight.nest_reading)
+        if self.flight.nest_reading == "settled":
+            on_station = ~moving & (np.arange(ticks)[:, None] < done[None, :])
+            nest = settled_for(self.flight, readings.T, times, on_station.T)
+        else:
+            last = self.flight.samples_per_nest
+            window = done[:, None] - 1 - np.arange(last)[None, :]  # (N, last) tick indices, 0-based
+            nest = nest_reading(readings[window, robots[:, None]], self.flight.nest_reading)
         positions = reported[done - 1, robots]
         path = (
             PathSamples(tuple(ids) * ticks, reported.reshape(-1, 2), readings.reshape(-1)) if ticks else None

@@ -21,8 +21,8 @@ from planner.world.sensor import SensorModel
 
 FORBID: dict = {"extra": "forbid"}
 
-NestReading = Literal["mean", "max", "p90"]
-"""How a vehicle's last gas samples on station become its nest's reading (planner/fleets/nest.py)."""
+NestReading = Literal["mean", "max", "p90", "settled"]
+"""How a vehicle's gas samples on station become its nest's reading (planner/fleets/nest.py)."""
 
 
 @dataclass(frozen=True)
@@ -83,8 +83,15 @@ class Flight:
     samples_per_nest: Annotated[int, Ge(1)] = 3
     """Gas samples aggregated into one reading (the last ones taken on station)."""
     nest_reading: NestReading = "mean"
-    """How those samples become the nest's reading: their mean, maximum or 90th percentile
-    (planner/fleets/nest.py; docs/results.md "Field realism" for the choice)."""
+    """How those samples become the nest's reading: their mean, maximum or 90th percentile, or
+    "settled": the mean exposure over every on-station sample with the sensor's lag undone by the
+    constants below (planner/fleets/nest.py; docs/results.md "Field realism" for the choice)."""
+    sensor_rise_s: Annotated[float, Ge(0), Le(3600)] = 0.0
+    """The gas sensor's rise time constant from its datasheet, s (TGS2620: 3); for "settled"."""
+    sensor_decay_s: Annotated[float, Ge(0), Le(3600)] = 0.0
+    """The gas sensor's decay time constant from its datasheet, s (TGS2620: 16); for "settled"."""
+    sensor_response_exponent: Annotated[float, Gt(0), Le(2)] = 1.0
+    """alpha of the sensor's signal ~ c^alpha, through which its calibrated readings lag; for "settled"."""
     gas_message: Annotated[str, Len(1, 10)] = "GAS"
     """NAMED_VALUE_FLOAT name of the gas reading."""
 
@@ -96,6 +103,8 @@ class Flight:
             )
         if top > self.max_altitude:
             raise ValueError(f"the top layer ({top} m) is above flight.max_altitude {self.max_altitude}")
+        if self.nest_reading == "settled" and self.samples_per_nest < 2:
+            raise ValueError("flight.nest_reading = 'settled' needs flight.samples_per_nest >= 2")
 
     def layer_altitude(self, k: int) -> float:
         return self.altitude + (k % self.layers) * self.layer_separation
