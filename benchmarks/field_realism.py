@@ -25,7 +25,7 @@ import time
 import tomllib
 from pathlib import Path
 
-from planner.experiments.montecarlo import run_trials, summarise
+from planner.experiments.montecarlo import Summary, run_trials, summarise
 from planner.mission import Mission, parse_mission
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -90,11 +90,17 @@ HEADER = (
 )
 
 
+_RUNS: dict[Mission, tuple[Summary, float]] = {}
+"""Each distinct mission's summary and wall time: a row that two parts share runs once."""
+
+
 def row(args: argparse.Namespace, name: str, condition: str, flight: str, *overrides: dict) -> dict:
     m = mission(name, args.budget_h, *overrides)
-    start = time.perf_counter()
-    s = summarise(m.algorithm.name, run_trials(m, args.trials, args.seed, args.jobs))
-    wall = time.perf_counter() - start
+    if m not in _RUNS:
+        start = time.perf_counter()
+        summary = summarise(m.algorithm.name, run_trials(m, args.trials, args.seed, args.jobs))
+        _RUNS[m] = summary, time.perf_counter() - start
+    s, wall = _RUNS[m]
     low, high = s.success_rate_ci95
     median = "-" if s.median_search_time_h is None else f"{s.median_search_time_h:.3f}"
     print(
@@ -156,6 +162,10 @@ def tau(args: argparse.Namespace) -> None:
             "coping (dwell 1.25 tau_decay, max)",
             lambda t: {"dwell_s": max(1.0, 1.25 * t), "nest_reading": "max"},
         ),
+        (
+            "settled (dwell 5 s, the sensor's constants)",
+            lambda t: {**FLIGHTS["settled"]["flight"], "sensor_rise_s": 3.0 * t / 16.0, "sensor_decay_s": t},
+        ),
     ):
         points = []
         for t in TAUS:
@@ -207,11 +217,11 @@ def puff(args: argparse.Namespace) -> None:
     """The puff rows of the table, paper-4-sources only (the issue's goal; puff rows cost minutes)."""
     print(f"\nPuff plume, paper-4-sources, {args.trials} trials each\n\n{HEADER}")
     for condition, flight in (
-        ("puff", "paper"),
-        ("puff + lag + GPS", "coping"),
         ("puff + lag + GPS", "settled"),
+        ("puff", "paper"),
         ("lag + GPS", "settled"),
         ("GPS error", "settled"),
+        ("puff + lag + GPS", "coping"),
     ):
         row(args, "paper-4-sources", condition, flight, CONDITIONS[condition], FLIGHTS[flight])
 
@@ -238,8 +248,8 @@ def turbulence(args: argparse.Namespace) -> None:
     print(f"\nTurbulence intensity, paper-4-sources, {args.trials} trials each\n\n{HEADER}")
     curves: dict[str, list[dict]] = {}
     for label, extra, flight in (
-        ("puff only, paper flight", {}, "paper"),
         ("puff + lag + GPS, settled (dwell 5 s)", {"sensor": MOX, "navigation": GPS}, "settled"),
+        ("puff only, paper flight", {}, "paper"),
     ):
         points = []
         for intensity in TURBULENCE:
@@ -274,9 +284,8 @@ def main() -> None:
     args = parser.parse_args()
     runs = {"table": table, "dwell": dwell, "tau": tau, "navigation": navigation}
     runs |= {"puff": puff, "settled": settled, "turbulence": turbulence}
-    for part, run in runs.items():
-        if part in args.part or "all" in args.part:
-            run(args)
+    for part in runs if "all" in args.part else args.part:
+        runs[part](args)
 
 
 if __name__ == "__main__":
