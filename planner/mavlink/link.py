@@ -10,6 +10,7 @@ from collections.abc import Callable, Iterable
 from pymavlink import mavutil
 
 from planner.mavlink import signing
+from planner.mavlink.peer import pin_peer
 from planner.mavlink.protocol import GCS_COMPONENT, Message, mav
 from planner.mavlink.signing import SigningKey
 
@@ -52,6 +53,8 @@ class Link:
         self.signed = signing_key is not None
         if signing_key is not None:
             signing.enable(self.conn.mav, signing_key, link_id)
+        self.peer = pin_peer(self.conn)
+        """Drops datagrams from any address but the vehicle's (planner/mavlink/peer.py)."""
 
     @property
     def rejected(self) -> int:
@@ -84,6 +87,8 @@ class Link:
                 if msg.get_type() == "BAD_DATA":
                     self.bad += 1
                     continue
+                if self.peer is not None:
+                    self.peer.seen(msg)
                 if self.tap is not None:
                     self.tap("in", self.sysid, bytes(msg.get_msgbuf()), time.time())
                 out.append(msg)
