@@ -1,7 +1,8 @@
 """Field realism: success and search time with a lagging MOX sensor and GPS error, and what dwell
 and nest reading the planner needs to cope.
 
-    python benchmarks/field_realism.py [--part table|dwell|tau|navigation|puff|settled|turbulence|all ...]
+    python benchmarks/field_realism.py [--part PART ...] (table dwell tau navigation puff settled
+        turbulence compare, or all)
         [--trials 100] [--seed 1] [--jobs N] [--budget-h 1.0]
         [--figure docs/figures/degradation-sensor-tau.png]
         [--turbulence-figure docs/figures/degradation-turbulence.png]
@@ -226,6 +227,22 @@ def puff(args: argparse.Namespace) -> None:
         row(args, "paper-4-sources", condition, flight, CONDITIONS[condition], FLIGHTS[flight])
 
 
+def compare(args: argparse.Namespace) -> None:
+    """The settled reading beside the lag-blind rules, and the same on paper-7-sources."""
+    print(f"\nSettled against the other rules, {args.trials} trials each\n\n{HEADER}")
+    long_settled = merged(FLIGHTS["settled"], {"flight": {"dwell_s": 20.0}})
+    for name, condition, label, rule in (
+        ("paper-4-sources", "ideal", "paper", FLIGHTS["paper"]),
+        ("paper-4-sources", "GPS error", "paper", FLIGHTS["paper"]),
+        ("paper-4-sources", "lag + GPS", "coping", FLIGHTS["coping"]),
+        ("paper-4-sources", "puff + lag + GPS", "settled, dwell 20 s", long_settled),
+        ("paper-7-sources", "lag + GPS", "coping", FLIGHTS["coping"]),
+        ("paper-7-sources", "lag + GPS", "settled", FLIGHTS["settled"]),
+        ("paper-7-sources", "puff + lag + GPS", "settled", FLIGHTS["settled"]),
+    ):
+        row(args, name, condition, label, CONDITIONS[condition], rule)
+
+
 SETTLED_DWELLS = (2.0, 5.0, 10.0)
 
 
@@ -271,7 +288,7 @@ def turbulence(args: argparse.Namespace) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parts = ("table", "dwell", "tau", "navigation", "puff", "settled", "turbulence")
+    parts = ("table", "dwell", "tau", "navigation", "puff", "settled", "turbulence", "compare")
     parser.add_argument("--part", choices=(*parts, "all"), nargs="+", default=["all"])
     parser.add_argument("--trials", type=int, default=100)
     parser.add_argument("--seed", type=int, default=1)
@@ -283,7 +300,7 @@ def main() -> None:
     )
     args = parser.parse_args()
     runs = {"table": table, "dwell": dwell, "tau": tau, "navigation": navigation}
-    runs |= {"puff": puff, "settled": settled, "turbulence": turbulence}
+    runs |= {"puff": puff, "settled": settled, "turbulence": turbulence, "compare": compare}
     for part in runs if "all" in args.part else args.part:
         runs[part](args)
 
