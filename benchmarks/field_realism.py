@@ -239,6 +239,8 @@ def compare(args: argparse.Namespace) -> None:
         ("paper-7-sources", "lag + GPS", "coping", FLIGHTS["coping"]),
         ("paper-7-sources", "lag + GPS", "settled", FLIGHTS["settled"]),
         ("paper-7-sources", "puff + lag + GPS", "settled", FLIGHTS["settled"]),
+        ("paper-7-sources", "puff", "paper", FLIGHTS["paper"]),
+        ("paper-7-sources", "GPS error", "paper", FLIGHTS["paper"]),
     ):
         row(args, name, condition, label, CONDITIONS[condition], rule)
 
