@@ -10,8 +10,9 @@ and nest reading the planner needs to cope.
 Every row runs the experiment harness (planner/experiments/montecarlo.py run_trials, the strict
 requirement, the same seeds) on a mission file changed only by the TOML tables of its condition and
 its flight rule, validated as a mission file is, and with the search-time budget set to
-``--budget-h`` (1 h: 4.5 times the ideal median; failing trials run to the budget, and at the
-missions' own 5 h they would make the study too slow to rerun). Prints Markdown tables; docs/results.md
+``--budget-h`` (1 h: 4.5 times the paper-faithful ideal median, 100 times the default engine's;
+failing trials run to the budget, and at the missions' own 5 h they would make the study too slow
+to rerun). Prints Markdown tables; docs/results.md
 ("Field realism") quotes its output. A new condition is one line of CONDITIONS. Run it with
 ``PYTHONPATH=.`` when another checkout of ``planner`` is installed (the script's directory, not the
 repository root, is on the path).
