@@ -112,7 +112,8 @@ def test_a_damaged_log_recovers_past_the_damage_and_exports_what_precedes_it(ful
     assert not again.truncated and f"({len(again.generations)} generations) recovered" in text, text
     # recover goes on past the damaged chunk: more than replay read, and all of it from the real log
     assert again.generations[: len(contents.generations)] == contents.generations
-    assert len(contents.generations) < len(again.generations) < len(full_log.generations)
+    assert len(contents.generations) < len(again.generations) <= len(full_log.generations)
+    assert again.message_count < full_log.message_count  # the damaged chunk's records are gone
     assert all(g in full_log.generations for g in again.generations)
     assert _cli(capsys, "replay", str(out))[0] == 0
 

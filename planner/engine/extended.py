@@ -166,6 +166,7 @@ class ExtendedCSA(ImprovedCSA):
         if len(open_cells) == 0 or len(origins) == 0:
             return fallback
         cost = np.linalg.norm(origins[:, None, :] - open_cells[None, :, :], axis=-1)
+        cost = np.minimum(np.nan_to_num(cost, nan=np.inf), 1e12)  # absurd reported positions stay feasible
         rows, cols = linear_sum_assignment(cost)
         out = open_cells[cost.argmin(axis=1)]
         out[rows] = open_cells[cols]
