@@ -13,3 +13,35 @@ MISSIONS = ROOT / "missions"
 @pytest.fixture
 def paper4_path() -> Path:
     return MISSIONS / "paper-4-sources.toml"
+
+
+@pytest.fixture
+def fly_with_mocks():  # type: ignore[no-untyped-def]
+    """Fly a mission over real UDP (127.0.0.1) against in-process sitl_mock vehicles at speed-up 100.
+
+    Returns a function: mission -> (result, reports per generation, events, the stopped mock fleet).
+    """
+    from planner.field import fly
+    from planner.mission.schema import VehicleLink
+    from sitl_mock.autopilot import AutopilotConfig
+    from sitl_mock.fleet import FleetConfig, fleet_from_mission
+
+    def run(mission):  # type: ignore[no-untyped-def]
+        config = FleetConfig(
+            speedup=100, seed=2, autopilot=AutopilotConfig(boot_s=1.0, position_estimate_s=2.0)
+        )
+        mock = fleet_from_mission(mission, mission.swarm.robots, config, connect="udpin:127.0.0.1:0")
+        mock.start()
+        reports: list = []
+        events: list[str] = []
+        try:
+            sysids = range(1, mission.swarm.robots + 1)
+            links = [VehicleLink(f"udpout:127.0.0.1:{mock.address(s)[1]}", s) for s in sysids]
+            result = fly(
+                mission, links, seed=1, events=events.append, observer=lambda g: reports.append(g.report)
+            )
+        finally:
+            mock.stop()
+        return result, reports, events, mock
+
+    return run

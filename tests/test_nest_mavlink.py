@@ -9,18 +9,14 @@ from pathlib import Path
 
 import numpy as np
 
-from planner.field import fly
 from planner.mission import load_mission
-from planner.mission.schema import VehicleLink
 from planner.world.build import mean_plume
 from planner.world.sensor import SensorModel
-from sitl_mock.autopilot import AutopilotConfig
-from sitl_mock.fleet import FleetConfig, fleet_from_mission
 
 SITE = Path(__file__).resolve().parent / "data" / "gs-two-sources.toml"
 
 
-def test_settled_readings_over_mavlink_match_the_plume_where_the_vehicles_stopped() -> None:
+def test_settled_readings_over_mavlink_match_the_plume_where_the_vehicles_stopped(fly_with_mocks) -> None:
     base = load_mission(SITE)
     sim = dataclasses.replace(base.simulation, sensor=SensorModel(kind="mox"))
     flight = dataclasses.replace(
@@ -33,18 +29,7 @@ def test_settled_readings_over_mavlink_match_the_plume_where_the_vehicles_stoppe
     )
     stop = dataclasses.replace(base.stop, stall_generations=4, max_generations=6)
     mission = dataclasses.replace(base, simulation=sim, flight=flight, stop=stop)
-    config = FleetConfig(speedup=100, seed=2, autopilot=AutopilotConfig(boot_s=1.0, position_estimate_s=2.0))
-    mock = fleet_from_mission(mission, mission.swarm.robots, config, connect="udpin:127.0.0.1:0")
-    mock.start()
-    reports = []
-    try:
-        links = [VehicleLink(f"udpout:127.0.0.1:{mock.address(s)[1]}", s) for s in range(1, 17)]
-        events: list[str] = []
-        result = fly(
-            mission, links, seed=1, events=events.append, observer=lambda g: reports.append(g.report)
-        )
-    finally:
-        mock.stop()
+    result, reports, events, _ = fly_with_mocks(mission)
     assert result.to_dict(mission)["stopped_by"] != "error", events[-10:]
     searched = [r for r in reports[1:] if len(r.robot_ids)]
     assert len(searched) >= 2

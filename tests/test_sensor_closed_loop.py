@@ -9,18 +9,16 @@ from pathlib import Path
 
 import numpy as np
 
-from planner.field import fly
 from planner.mission import load_mission
-from planner.mission.schema import VehicleLink
 from planner.world.navigation import NavigationModel
 from planner.world.sensor import SensorModel
-from sitl_mock.autopilot import AutopilotConfig
-from sitl_mock.fleet import FleetConfig, fleet_from_mission
 
 SITE = Path(__file__).resolve().parent / "data" / "gs-two-sources.toml"
 
 
-def test_a_mission_with_the_mox_sensor_and_gps_error_completes_and_reports_path_samples() -> None:
+def test_a_mission_with_the_mox_sensor_and_gps_error_completes_and_reports_path_samples(
+    fly_with_mocks,
+) -> None:
     base = load_mission(SITE)
     sim = dataclasses.replace(
         base.simulation,
@@ -30,19 +28,8 @@ def test_a_mission_with_the_mox_sensor_and_gps_error_completes_and_reports_path_
     flight = dataclasses.replace(base.flight, dwell_s=8.0, nest_reading="max", arrival_tolerance=1.0)
     stop = dataclasses.replace(base.stop, stall_generations=6, max_generations=12)
     mission = dataclasses.replace(base, simulation=sim, flight=flight, stop=stop)
-    config = FleetConfig(speedup=100, seed=2, autopilot=AutopilotConfig(boot_s=1.0, position_estimate_s=2.0))
-    mock = fleet_from_mission(mission, mission.swarm.robots, config, connect="udpin:127.0.0.1:0")
+    result, reports, events, mock = fly_with_mocks(mission)
     assert mock.vehicles[1].autopilot.copter.config.gps_noise_m == 0.3  # the mission's navigation
-    mock.start()
-    reports = []
-    try:
-        links = [VehicleLink(f"udpout:127.0.0.1:{mock.address(s)[1]}", s) for s in range(1, 17)]
-        events: list[str] = []
-        result = fly(
-            mission, links, seed=1, events=events.append, observer=lambda g: reports.append(g.report)
-        )
-    finally:
-        mock.stop()
     data = result.to_dict(mission)
     assert data["stopped_by"] != "error", events[-10:]
     assert data["vehicles_lost"] == [] and data["generations"] >= 2
