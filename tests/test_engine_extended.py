@@ -289,3 +289,9 @@ def test_the_declaration_gate_asks_for_a_multiple_of_the_threshold():
     for gate, declared in ((1.0, 1), (2.0, 0)):
         e = engine(seed=0, robots=3, n_hat=3, extensions=ExtensionsConfig(declare_gate=gate))
         assert len(territories_after(e, group, [0.5, 0.4, 0.3])) == declared  # gas, below 2 x 0.3
+
+
+def test_only_an_engine_that_reads_along_the_way_asks_for_path_readings() -> None:
+    assert engine("improved", extensions=ExtensionsConfig(path_readings=True)).ask().wants_path_readings
+    for name in ("classical", "improved-paper", "gso", "improved"):  # the default does not read on the way
+        assert not engine(name).ask().wants_path_readings

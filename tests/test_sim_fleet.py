@@ -24,9 +24,9 @@ MOX = SensorModel(kind="mox")
 GPS = NavigationModel(gps_error_m=1.0, imperfect_arrival=True)
 
 
-def targets(positions, generation: int = 0) -> Targets:
+def targets(positions, generation: int = 0, wants_path_readings: bool = True) -> Targets:
     positions = np.asarray(positions, dtype=float)
-    return Targets(generation, tuple(range(1, len(positions) + 1)), positions)
+    return Targets(generation, tuple(range(1, len(positions) + 1)), positions, wants_path_readings)
 
 
 IDEAL = SensorModel()
@@ -70,6 +70,17 @@ def test_an_ideal_world_time_stepped_reads_what_the_fast_path_reads(how: str) ->
         assert b.elapsed_s == pytest.approx(max(expected, 0.75))
         assert a.path is not None  # the fast path reads along the way too (planner/fleets/path.py)
         assert len(b.path.readings) == round(b.elapsed_s / 0.25) * len(points)
+
+
+def test_the_fast_path_reads_along_the_way_only_for_an_engine_that_uses_it() -> None:
+    wanted, unwanted = fleet(), fleet()
+    for g, points in enumerate(ROUTE):
+        a = wanted.fly_to(targets(points, g))
+        b = unwanted.fly_to(targets(points, g, wants_path_readings=False))
+        assert b.path is None
+        assert g == 0 or len(a.path.readings) > 0
+        np.testing.assert_array_equal(a.readings, b.readings)
+        np.testing.assert_array_equal(a.positions, b.positions)
 
 
 def test_a_whole_ideal_mission_time_stepped_makes_the_same_search() -> None:

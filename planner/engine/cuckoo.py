@@ -27,6 +27,9 @@ class Targets:
     """The generation these targets start (0: the initial deployment)."""
     robot_ids: tuple[int, ...]
     positions: FloatArray
+    wants_path_readings: bool = False
+    """Whether the engine uses the readings taken on the way (``observe_path``): a fleet that must
+    compute them (the in-process ideal world) skips them when not."""
 
 
 class ClassicalCSA:
@@ -82,7 +85,7 @@ class ClassicalCSA:
             targets = self._constrain(self._propose(idx))
         ids = self.active_ids
         self._asked, self._asked_index = ids, idx
-        return Targets(self.generation + 1, ids, targets)
+        return Targets(self.generation + 1, ids, targets, self.uses_path_readings)
 
     def tell(self, robot_ids: Sequence[int], positions: ArrayLike, readings: ArrayLike) -> None:
         """Where the robots of the last ``ask()`` really are and what they measured there.
@@ -95,6 +98,11 @@ class ClassicalCSA:
         self.generation += 1
         self._version += 1
         self._after_tell()
+
+    @property
+    def uses_path_readings(self) -> bool:
+        """The paper's searches ignore the readings taken on the way."""
+        return False
 
     def observe_path(self, robot_ids: Sequence[int], positions: ArrayLike, readings: ArrayLike) -> None:
         """Readings taken along the last flights (after ``tell``); the paper's searches ignore them."""

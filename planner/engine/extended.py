@@ -68,6 +68,10 @@ class ExtendedCSA(ImprovedCSA):
         super().tell(robot_ids, positions, readings)
         self._visit(self.positions[np.isfinite(self.positions).all(axis=1)])
 
+    @property
+    def uses_path_readings(self) -> bool:
+        return self.config.extensions.path_readings
+
     def observe_path(self, robot_ids, positions: ArrayLike, readings: ArrayLike) -> None:  # type: ignore[no-untyped-def]
         """Each robot's best reading on the way replaces its nest if it is better; the cells are covered."""
         if not self.config.extensions.path_readings or len(robot_ids) == 0:

@@ -7,6 +7,7 @@ numbers come from ``paper.run_reproduction`` and ``generalisation.run_layouts``.
 from __future__ import annotations
 
 import os
+import resource
 import sys
 import time
 from dataclasses import dataclass
@@ -30,6 +31,13 @@ def _where(jobs: int, scheduler: str | None) -> str:
     return f"the Dask cluster at {scheduler}" if scheduler else f"{jobs} processes"
 
 
+def _cpu_s() -> float:
+    """CPU seconds of this process and its finished children (the process pool's workers): the
+    figure that does not depend on what else shares the machine."""
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
 def experiment_paper(
     missions: Path, trials: int, seed: int, jobs: int, out: Path, command: str, scheduler: str | None = None
 ) -> Done:
@@ -38,7 +46,7 @@ def experiment_paper(
     Marked sections of the old ``out`` (the random layouts) are kept. Without matplotlib the
     tables are still written and a warning says the figures were not.
     """
-    started = time.perf_counter()
+    started, cpu_start = time.perf_counter(), _cpu_s()
     load_start = f"{os.getloadavg()[0]:.1f}"
     scenarios = paper_scenarios(missions)
     total = trials * len(scenarios) * len(ALGORITHMS)
@@ -58,6 +66,8 @@ def experiment_paper(
         facts = write_figures(repro, missions, out.parent / "figures")
     wall = time.perf_counter() - started
     facts |= {"load_start": load_start, "load_end": f"{os.getloadavg()[0]:.1f}"}
+    if scheduler is None:
+        facts["cpu_s"] = _cpu_s() - cpu_start
     out.parent.mkdir(parents=True, exist_ok=True)
     write_keeping_sections(out, results_markdown(repro, command, facts, wall))
     return Done(out, total, wall, _where(jobs, scheduler))

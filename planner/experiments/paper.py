@@ -198,6 +198,14 @@ SOURCE_ROWS = ("sources-1-2", "sources-1-4", "sources-1-6", "sources-1-7")
 CUCKOO_ROWS = tuple(f"cuckoos-{n}" for n in CUCKOOS)
 
 
+def _cpu_sentence(facts: dict[str, object], jobs: int) -> str:
+    """The CPU time of all processes, the figure a loaded machine does not inflate."""
+    cpu = facts.get("cpu_s")
+    if not isinstance(cpu, float):
+        return ""
+    return f" The processes used {cpu:.0f} CPU seconds in all ({cpu / jobs:.0f} s per process)."
+
+
 def _rate(s: Summary) -> str:
     low, high = s.success_rate_ci95
     return f"{s.success_rate:.0%} ({low:.0%}-{high:.0%})"
@@ -773,9 +781,8 @@ The whole run, {len(repro.cells)} cells of {repro.trials} trials and every figur
         f"{wall_s:.0f} s of wall time with {repro.jobs} processes on 2 cores, every PNG included",
         "(interpreter start-up adds about a second); the machine's 1-minute load average was",
         f"{facts.get('load_start', '?')} at the start and {facts.get('load_end', '?')} at the end (other",
-        f"jobs were sharing it when it is above {repro.jobs}). Most of the time is the classical",
-        "CSA's failed trials, which fly to the 5 h budget (several hundred generations each); the improved",
-        "CSA's cells take about a second each. All cells share one process pool. Measured while other",
-        "jobs loaded the machine (load average 3-4), the same run took 92-135 s (2026-12-13).",
+        f"jobs were sharing it when it is above {repro.jobs}).{_cpu_sentence(facts, repro.jobs)} Most of the",
+        "time is the classical CSA's failed trials, which fly to the 5 h budget (several hundred",
+        "generations each). All cells share one process pool.",
     ]
     return "\n".join(out) + "\n" + beyond_block(previous)

@@ -36,5 +36,5 @@ def straight_path_samples(
     step = np.arange(len(owner)) - np.repeat(first, counts) + 1
     fraction = step * spacing / lengths[owner]
     points = origins[owner] + fraction[:, None] * (goals[owner] - origins[owner])
-    ids = tuple(robot_ids[k] for k in owner)
+    ids = tuple(np.asarray(robot_ids)[owner].tolist())
     return PathSamples(ids, points, sensor.read(field(points), rng))

@@ -100,9 +100,12 @@ class SimFleet:
         self._ids, self._positions = targets.robot_ids, goal
         readings = self.sensor.read(self.field.concentration(goal, self.time_s), self.rng)
         elapsed = float(distances.max(initial=0.0)) / self.speed
-        path = straight_path_samples(
-            targets.robot_ids, origin, goal, self.field, self.sensor, self._path_rng, self.speed * self.dt
-        )
+        path = None
+        if targets.wants_path_readings:
+            spacing = self.speed * self.dt
+            path = straight_path_samples(
+                targets.robot_ids, origin, goal, self.field, self.sensor, self._path_rng, spacing
+            )
         return FlightReport(targets.robot_ids, goal, readings, distances, elapsed, path=path)
 
     # -- the time-stepped world -------------------------------------------------------------------
