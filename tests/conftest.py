@@ -45,3 +45,40 @@ def fly_with_mocks():  # type: ignore[no-untyped-def]
         return result, reports, events, mock
 
     return run
+
+
+@pytest.fixture
+def signal_mid_run():  # type: ignore[no-untyped-def]
+    """Run ``planner run ARGS`` in a child process and send it a signal at generation 10.
+
+    Returns a function: (args, signal, before_signal) -> (exit status, the child's stderr after
+    generation 10). ``before_signal`` runs once the child has printed generation 10.
+    """
+    import subprocess
+    import sys
+
+    def run(args, sig, before_signal=None):  # type: ignore[no-untyped-def]
+        child = subprocess.Popen(
+            [sys.executable, "-m", "planner.cli", "run", *map(str, args)],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+            cwd=ROOT,
+        )
+        try:
+            assert child.stderr is not None
+            for line in child.stderr:  # the live view prints every tenth generation when not on a terminal
+                if line.startswith("generation 10,"):
+                    break
+            else:
+                pytest.fail("the mission never reached generation 10")
+            if before_signal is not None:
+                before_signal()
+            child.send_signal(sig)
+            _, rest = child.communicate(timeout=120)
+        finally:
+            child.kill()
+            child.wait(timeout=30)
+        return child.returncode, rest
+
+    return run

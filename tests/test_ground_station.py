@@ -148,38 +148,12 @@ def test_paper_four_source_mission_with_fifty_mock_vehicles():
     assert data["success"] and len(data["sources"]) == 4 and data["vehicles_lost"] == [], data
 
 
-def test_ctrl_c_stops_the_search_and_brings_the_vehicles_home(tmp_path):
+def test_ctrl_c_stops_the_search_and_brings_the_vehicles_home(tmp_path, signal_mid_run):
     import signal
 
     out = tmp_path / "result.json"
-    child = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "planner.cli",
-            "run",
-            str(SITE),
-            "--result",
-            str(out),
-            "--log",
-            str(tmp_path / "run.mcap"),
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        cwd=ROOT,
-    )
-    try:
-        for line in child.stderr:  # the live view prints every tenth generation when not on a terminal
-            if line.startswith("generation 10,"):
-                break
-        else:
-            pytest.fail("the mission never reached generation 10")
-        child.send_signal(signal.SIGINT)
-        _, rest = child.communicate(timeout=120)
-    finally:
-        child.kill()
-    assert child.returncode == 130, rest
+    status, rest = signal_mid_run([SITE, "--result", out, "--log", tmp_path / "run.mcap"], signal.SIGINT)
+    assert status == 130, rest
     assert "interrupted: bringing the vehicles home" in rest and "returning 16 vehicle(s) to launch" in rest
     data = json.loads(out.read_text())
     assert data["stopped_by"] == "interrupted" and data["generations"] >= 10

@@ -5,8 +5,6 @@ planner a real subprocess talking to them over UDP."""
 from __future__ import annotations
 
 import signal
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -34,50 +32,28 @@ def mission_with_links(tmp_path, mock):
 
 
 @pytest.mark.parametrize(
-    ("sig", "status", "stopped_by"),
+    ("sig", "expected_status", "stopped_by"),
     [(signal.SIGINT, 130, "interrupted"), (signal.SIGTERM, 143, "terminated")],
 )
 def test_a_signal_mid_mission_brings_every_vehicle_home_and_finishes_the_log(
-    tmp_path, sig, status, stopped_by
+    tmp_path, signal_mid_run, sig, expected_status, stopped_by
 ):
     mission = load_mission(SITE)
     config = FleetConfig(speedup=100, seed=1, autopilot=AutopilotConfig(boot_s=1.0, position_estimate_s=2.0))
     mock = fleet_from_mission(mission, COUNT, config, connect="udpin:127.0.0.1:0").start()
     log_path, out = tmp_path / "run.mcap", tmp_path / "result.json"
     try:
-        child = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "planner.cli",
-                "run",
-                str(mission_with_links(tmp_path, mock)),
-                "--log",
-                str(log_path),
-                "--result",
-                str(out),
-            ],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-            cwd=ROOT,
-        )
-        try:
-            for line in child.stderr:  # the live view prints every tenth generation when not on a terminal
-                if line.startswith("generation 10,"):
-                    break
-            else:
-                pytest.fail("the mission never reached generation 10")
+        args = [mission_with_links(tmp_path, mock), "--log", log_path, "--result", out]
+
+        def all_armed() -> None:
             assert mock.wait_until(lambda f: all(f.state(s).armed for s in range(1, COUNT + 1)), 5.0)
-            child.send_signal(sig)
-            _, rest = child.communicate(timeout=120)
-        finally:
-            child.kill()
+
+        status, rest = signal_mid_run(args, sig, all_armed)
         # the planner waited for the landings before it exited: the vehicles are down now
         states = [mock.state(s) for s in range(1, COUNT + 1)]
     finally:
         mock.stop()
-    assert child.returncode == status, rest[-2000:]
+    assert status == expected_status, rest[-2000:]
     assert f"returning {COUNT} vehicle(s) to launch" in rest
     for state in states:
         assert state.landed and not state.armed and state.mode == 6, state  # RTL, on the ground, disarmed
