@@ -158,6 +158,10 @@ def test_every_schema_of_the_flown_log_is_json_schema_and_its_messages_conform(f
     validators, checked = {}, {}
     with path.open("rb") as f:
         reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary is not None and summary.statistics is not None
+        counts = summary.statistics.channel_message_counts
+        used = {c.schema_id for c in summary.channels.values() if counts.get(c.id, 0) and c.schema_id}
         for schema, channel, message in reader.iter_messages():
             if schema is None:
                 continue
@@ -171,7 +175,15 @@ def test_every_schema_of_the_flown_log_is_json_schema_and_its_messages_conform(f
                 if schema.name == "foxglove.LocationFix":
                     foxglove.validate(data)
                 checked[channel.id] = checked.get(channel.id, 0) + 1
-    assert len(validators) > 15  # a schema per MAVLink message type seen, and the planner's own
+    # every schema with messages was checked: one per MAVLink message type seen, and the planner's own
+    assert set(validators) == used
+    names = {summary.schemas[i].name for i in used}
+    assert {
+        "foxglove.LocationFix",
+        "planner.Generation",
+        "mavlink.HEARTBEAT",
+        "mavlink.GLOBAL_POSITION_INT",
+    } <= names
 
 
 def test_verify_reproduces_the_flown_mission_and_catches_a_changed_reading(flown, tmp_path):
