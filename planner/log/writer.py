@@ -4,6 +4,13 @@ Chunked and zstd-compressed by the ``mcap`` library, with its summary and indexe
 finished. Crash safety: chunks are small and the writer flushes at least every ``flush_s`` wall
 seconds, so a process killed with SIGKILL leaves every chunk but the last second or so readable;
 ``close()`` (also on Ctrl-C or an exception, through ``with``) writes the summary.
+
+Memory: the library keeps every chunk's index (with one message-index offset per channel in the
+chunk: hundreds with 200 vehicles) in memory until the summary is written, some 26 kB a chunk and
+tens of thousands of chunks in a two-hour mission. ``ChunkIndexSpill`` keeps them in an anonymous
+temporary file instead, so the writer's memory stays flat and the file is the same, indexes and all
+(dropping the message indexes would also bound it, but Foxglove's indexed reader refuses chunk
+indexes without them).
 """
 
 from __future__ import annotations
@@ -12,13 +19,18 @@ import contextlib
 import dataclasses
 import json
 import signal
+import struct
+import tempfile
 import threading
 import time
 from collections.abc import Iterator
+from importlib import metadata
 from pathlib import Path
 from types import FrameType, TracebackType
 from typing import IO, Any
 
+from mcap.data_stream import RecordBuilder
+from mcap.records import ChunkIndex
 from mcap.writer import CompressionType, Writer
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
@@ -36,6 +48,65 @@ class LogError(RuntimeError):
     """A log that cannot be written or read; the message names the file and the reason."""
 
 
+class ChunkIndexSpill:
+    """The ``append`` and iteration the ``mcap`` Writer uses on its list of chunk indexes, backed by an
+    unlinked temporary file: each index is written out as its MCAP record when its chunk is done, and
+    the records are copied back, one at a time, into the summary."""
+
+    def __init__(self, directory: Path) -> None:
+        self._file = tempfile.TemporaryFile(dir=directory, prefix=".chunk-indexes-")  # noqa: SIM115 (close())
+        self.count = 0
+
+    def append(self, index: ChunkIndex) -> None:
+        record = RecordBuilder()
+        index.write(record)
+        self._file.write(record.end())
+        self.count += 1
+
+    def __len__(self) -> int:
+        return self.count
+
+    def __iter__(self) -> Iterator[_Record]:
+        self._file.flush()
+        self._file.seek(0)
+        for _ in range(self.count):
+            head = self._file.read(9)  # opcode and length of a record this class wrote
+            yield _Record(head + self._file.read(struct.unpack_from("<Q", head, 1)[0]))
+
+    def close(self) -> None:
+        self._file.close()
+
+
+@dataclasses.dataclass(frozen=True)
+class _Record:
+    """One serialised record; ``write`` is all the Writer asks of the chunk indexes it holds."""
+
+    data: bytes
+
+    def write(self, stream: RecordBuilder) -> None:
+        stream.write(self.data)
+
+
+def mcap_writer(file: IO[bytes], chunk_bytes: int, spill: ChunkIndexSpill | None) -> Writer:
+    """The library's Writer (zstd, CRCs on the data too) with its chunk indexes kept in ``spill``.
+
+    The list lives in a name-mangled attribute; if a future ``mcap`` renames it this raises rather
+    than silently going back to holding every index in memory (tests/test_log_memory.py checks it).
+    """
+    writer = Writer(file, chunk_size=chunk_bytes, compression=CompressionType.ZSTD, enable_data_crcs=True)
+    if spill is None:
+        return writer
+    if getattr(writer, _CHUNK_INDEXES, None) != []:
+        raise LogError(
+            f"mcap {metadata.version('mcap')}: the Writer no longer keeps its chunk indexes in a list"
+        )
+    setattr(writer, _CHUNK_INDEXES, spill)
+    return writer
+
+
+_CHUNK_INDEXES = "_Writer__chunk_indices"
+
+
 class MissionLog:
     """One mission's MCAP file. Not thread-safe by design need, but locked: taps, events and the
     observer all run in the ground station's thread, and the lock makes a stray caller harmless."""
@@ -48,17 +119,19 @@ class MissionLog:
         info: r.RunInfo,
         chunk_bytes: int = CHUNK_BYTES,
         flush_s: float = FLUSH_S,
+        spill_chunk_indexes: bool = True,
     ) -> None:
+        """``spill_chunk_indexes=False`` leaves them in the library's list, in memory (for
+        benchmarks/log_memory.py, which measures what the spill saves)."""
         self.path = path
         self.mission = mission
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
             self._file: IO[bytes] = path.open("wb")
+            self._spill = ChunkIndexSpill(path.parent)
         except OSError as exc:
             raise LogError(f"{path}: cannot write the log ({exc.strerror or exc})") from None
-        self._writer = Writer(
-            self._file, chunk_size=chunk_bytes, compression=CompressionType.ZSTD, enable_data_crcs=True
-        )
+        self._writer = mcap_writer(self._file, chunk_bytes, self._spill if spill_chunk_indexes else None)
         self._writer.start(profile=r.PROFILE, library=f"planner {info.planner_version}")
         self._lock = threading.Lock()
         self._flush_s = flush_s
@@ -135,6 +208,11 @@ class MissionLog:
         self._writer.add_message(channel, log_ns, data, log_ns, sequence)
         if time.monotonic() - self._last_flush >= self._flush_s:
             self.flush()
+
+    @property
+    def chunk_count(self) -> int:
+        """Chunks finished so far: the length of the Writer's chunk-index store."""
+        return len(getattr(self._writer, _CHUNK_INDEXES))
 
     def flush(self) -> None:
         """End the current chunk and hand it to the OS: what a SIGKILL cannot take away."""
@@ -222,6 +300,7 @@ class MissionLog:
                 self._writer.finish()
             finally:
                 self._file.close()
+                self._spill.close()
                 if self._previous_sigint is not None:
                     signal.signal(signal.SIGINT, self._previous_sigint)  # type: ignore[arg-type]
                     self._previous_sigint = None
