@@ -127,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
         f"speed-up {args.speedup:g}, wall bound {args.wall:g} s; log {path}",
         flush=True,
     )
-    print("  wall_s  search_h  generation  rss_gs_MB  rss_log_MB  rss_mock_MB", flush=True)
+    print("  wall_s  search_h  generation  rss_gs_MB  rss_log_MB  rss_mock_MB  mock_h  slipped_s", flush=True)
     with LogProcess(path, mission, MISSION.read_text(), info) as log:
         tap = log.tap
 
@@ -145,9 +145,12 @@ def main(argv: list[str] | None = None) -> int:
             if wall - last_print >= 30.0:
                 last_print = wall
                 samples.append(sample)
+                ours.send("state")
+                mock = ours.recv()
                 print(
                     f"  {wall:6.0f}  {sample[1]:8.3f}  {g.targets.generation:10d}  {sample[2]:9.1f}  "
-                    f"{sample[3]:10.1f}  {sample[4]:11.1f}",
+                    f"{sample[3]:10.1f}  {sample[4]:11.1f}  {mock['sim_s'] / 3600:6.3f}  "
+                    f"{mock['slipped_s']:9.0f}",
                     flush=True,
                 )
             if wall > args.wall:

@@ -62,6 +62,15 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--drop-out", type=float, default=0.0, help="fraction of outgoing messages lost (fault)")
     p.add_argument("--delay", type=float, default=0.0, help="extra latency each way, simulated s (fault)")
     p.add_argument("--duplicate", type=float, default=0.0, help="fraction of outgoing messages sent twice")
+    p.add_argument(
+        "--reorder",
+        type=float,
+        default=0.0,
+        help="fraction of messages, each way, held back --reorder-delay so later ones overtake them (fault)",
+    )
+    p.add_argument(
+        "--reorder-delay", type=float, default=0.5, help="how long a reordered message is held, simulated s"
+    )
     p.add_argument("--duration", type=float, default=None, help="stop after this many wall seconds")
     p.add_argument(
         "--signing-key-file",
@@ -101,7 +110,12 @@ def main(argv: list[str] | None = None) -> int:
         )
         gas = GasConfig(name=args.gas_name, rate_hz=args.gas_rate, lag_s=args.gas_lag)
         faults = Faults(
-            drop_in=args.drop_in, drop_out=args.drop_out, delay_s=args.delay, duplicate=args.duplicate
+            drop_in=args.drop_in,
+            drop_out=args.drop_out,
+            delay_s=args.delay,
+            duplicate=args.duplicate,
+            reorder=args.reorder,
+            reorder_s=args.reorder_delay,
         )
         fleet = fleet_from_mission(
             mission,
