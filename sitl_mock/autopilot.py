@@ -174,6 +174,8 @@ class Autopilot:
         self.copter = Copter(config.copter)
         self.mode = Mode.STABILIZE
         self.armed = False
+        self.signing_request: tuple[bytes, int] | None = None
+        """A SETUP_SIGNING accepted (key, initial timestamp), until the fleet installs it on the link."""
         self.time_s = 0.0
         self._steps = 0
         self.params = self._make_params()
@@ -543,6 +545,16 @@ class Autopilot:
         return e, n, u
 
     # ------------------------------------------------------------------------------ messages in
+    def _on_setup_signing(self, msg: Message) -> list[Message]:
+        """ArduPilot's handle_setup_signing (GCS_Signing.cpp): refused while armed, with a text;
+        otherwise the key and timestamp are taken, for the link to install (``signing_request``).
+        The frame has already passed the link's signature check, as every frame does."""
+        if self.armed:
+            self._text(mavlink2.MAV_SEVERITY_ERROR, "ERROR: Won't setup signing when armed")
+        else:
+            self.signing_request = (bytes(msg.secret_key), int(msg.initial_timestamp))
+        return []
+
     def _on_heartbeat(self, msg: Message) -> list[Message]:
         return []
 
@@ -1114,4 +1126,5 @@ _HANDLERS: dict[str, Callable[[Autopilot, Message], list[Message]]] = {
     "PARAM_SET": Autopilot._on_param_set,
     "TIMESYNC": Autopilot._on_timesync,
     "FILE_TRANSFER_PROTOCOL": Autopilot._on_file_transfer_protocol,
+    "SETUP_SIGNING": Autopilot._on_setup_signing,
 }

@@ -10,7 +10,7 @@ import heapq
 import selectors
 import socket
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Literal
 
@@ -190,6 +190,19 @@ class Link:
         signing.enable(self._encoder, key, link_id)
         signing.share(self._parser, self._encoder)
 
+    def setup_signing(self, secret: bytes, initial_timestamp: int) -> None:
+        """A SETUP_SIGNING the autopilot accepted, applied as ArduPilot's load_signing_key does: an
+        all-zero key with timestamp 0 turns signing off (unsigned frames pass again, nothing sent is
+        signed); any other key replaces the current one at once, with the clock set a minute past
+        ``initial_timestamp`` (then raised to the wall clock before sending, as always here). The
+        replay table is kept, as ArduPilot keeps its signing streams."""
+        s = self._encoder.signing
+        if initial_timestamp == 0 and not any(secret):
+            s.secret_key, s.sign_outgoing, s.allow_unsigned_callback = None, False, None
+            return
+        s.timestamp = initial_timestamp + 60 * signing.TICKS_PER_S
+        self.enable_signing(SigningKey(secret, f"SETUP_SIGNING to vehicle {self.sysid}"), s.link_id or 1)
+
     @property
     def local_address(self) -> tuple[str, int]:
         return self.sock.getsockname()[:2]
@@ -267,14 +280,20 @@ class Link:
         return incoming
 
     # -------------------------------------------------------------------------------- incoming
-    def receive(self, ready: socket.socket, now_s: float) -> list[mavlink2.MAVLink_message]:
-        """Read whatever ``ready`` has; return the messages to hand to the autopilot now."""
-        chunks = self._read(ready)
-        out: list[mavlink2.MAVLink_message] = []
+    def receive(self, ready: socket.socket, now_s: float) -> Iterator[mavlink2.MAVLink_message]:
+        """Read whatever ``ready`` has; yield the messages to hand to the autopilot now.
+
+        Lazily, datagram by datagram: a SETUP_SIGNING handled between two datagrams changes how the
+        next one's signature is checked, as in ArduPilot, which parses and handles frame by frame.
+        The socket is read at once, so input nobody takes (a killed vehicle's) is still swallowed."""
+        return self._parse(self._read(ready), now_s)
+
+    def _parse(self, chunks: list[bytes], now_s: float) -> Iterator[mavlink2.MAVLink_message]:
         f = self.faults
         datagrams = self.spec.kind != "tcpin"
         for chunk in chunks:
             msgs = self._parser.parse_buffer(chunk) or []
+            due: list[mavlink2.MAVLink_message] = []
             if datagrams and self._parser.buf_len() > 0:
                 # a MAVLink frame never spans UDP datagrams: drop a truncated tail rather than let it
                 # swallow the start of the next datagram (pymavlink's parser is a byte stream)
@@ -294,9 +313,9 @@ class Link:
                 if f.delay_s + late > 0:
                     self._queue(now_s + f.delay_s + late, "in", msg)
                 else:
-                    out.append(msg)
-        self.stats.rejected = signing.rejected(self._parser)
-        return out
+                    due.append(msg)
+            self.stats.rejected = signing.rejected(self._parser)
+            yield from due
 
     def _read(self, ready: socket.socket) -> list[bytes]:
         chunks: list[bytes] = []

@@ -212,9 +212,10 @@ class Fleet:
                     msgs = link.receive(key.fileobj, now)  # type: ignore[arg-type]
                     v = self.vehicles[link.sysid]
                     if v.killed:
+                        msgs.close()  # what a dead autopilot's socket takes in is never parsed
                         continue
-                    self.stats.messages_in += len(msgs)
                     for msg in msgs:
+                        self.stats.messages_in += 1
                         self._handle(v, msg, now)
                 self.stats.iterations += 1
                 self._stepped.notify_all()
@@ -228,6 +229,9 @@ class Fleet:
             self.stats.handler_errors += 1
             self.last_handler_error = exc
             return
+        if v.autopilot.signing_request is not None:  # installed at once, as ArduPilot does
+            v.link.setup_signing(*v.autopilot.signing_request)
+            v.autopilot.signing_request = None
         v.link.send(replies, now)
 
     def wait_until(self, predicate: Callable[[Fleet], bool], timeout_s: float) -> bool:

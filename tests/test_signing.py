@@ -432,3 +432,75 @@ def test_sitl_mock_takes_its_key_from_the_flags_or_else_the_mission(
     (tmp_path / "gcs.key").write_text(KEY.secret.hex())
     assert mock_main(["--mission", str(signed), *base]) == 0
     assert "signing on (signing key from file" in capsys.readouterr().out
+
+
+# ------------------------------------------------------------------ SETUP_SIGNING (as ArduPilot)
+def setup_signing(key: bytes, timestamp: int) -> mavlink2.MAVLink_message:
+    return mavlink2.MAVLink_setup_signing_message(1, 1, list(key), timestamp)
+
+
+def frames_signed(station: RawStation, count: int = 5) -> set[bool]:
+    """Whether the vehicle's next frames carry a signature (the incompat flag of each datagram)."""
+    while select.select([station.sock], [], [], 0)[0]:  # what was sent before now is not asked about
+        station.sock.recv(65536)
+    station.heard.clear()
+    return {bool(data[2] & mavlink2.MAVLINK_IFLAG_SIGNED) for data in station.listen(count)}
+
+
+def told(station: RawStation, parser: mavlink2.MAVLink, text: str) -> bool:
+    deadline = time.monotonic() + WAIT_S
+    while time.monotonic() < deadline:
+        if select.select([station.sock], [], [], 0.1)[0]:
+            for m in parser.parse_buffer(station.sock.recv(65536)) or []:
+                if m.get_type() == "STATUSTEXT" and m.text == text:
+                    return True
+    return False
+
+
+def test_setup_signing_installs_rotates_and_clears_the_key_only_when_disarmed_and_signed():
+    mission = load_mission(MOCK_SITE)
+    config = FleetConfig(speedup=40, seed=1, autopilot=AutopilotConfig(position_estimate_s=1.0))
+    fleet = fleet_from_mission(mission, 1, config, connect="udpin:127.0.0.1:0")
+    fleet.start()
+    st = RawStation(fleet)
+    plain, other = st.codec(None), st.codec(WRONG)
+    past = signing.signing_time(time.time() - 120.0)
+    try:
+        st.send(plain, heartbeat())
+        assert fleet.wait_until(lambda f: f.sim_time > 2.0, WAIT_S)
+        assert frames_signed(st) == {False}
+        st.send(plain, setup_signing(KEY.secret, past))  # no key yet: taken unsigned, as ArduPilot does
+        before = st.stats().rejected
+        st.send(plain, arm())
+        assert st.refused(before) and not fleet.state(1).armed
+        assert frames_signed(st) == {True}
+        st.send(st.good, arm())
+        assert st.armed(True)
+
+        st.send(st.good, setup_signing(WRONG.secret, past))  # armed: refused, and said so
+        assert told(st, st.codec(KEY), "ERROR: Won't setup signing when armed")
+        st.send(st.good, arm(disarm=True))  # the key is still the old one
+        assert st.armed(False)
+
+        before = st.stats().rejected
+        st.send(plain, setup_signing(bytes(32), 0))  # an unsigned "signing off" is refused like any frame
+        assert st.refused(before)
+        st.send(plain, arm())
+        assert st.refused(before + 1) and not fleet.state(1).armed
+
+        st.send(st.good, setup_signing(WRONG.secret, past))  # signed with the key, disarmed: rotated
+        before = st.stats().rejected
+        st.send(st.good, arm())
+        assert st.refused(before) and not fleet.state(1).armed
+        st.send(other, arm())
+        assert st.armed(True)
+        st.send(other, arm(disarm=True))
+        assert st.armed(False)
+
+        st.send(other, setup_signing(bytes(32), 0))  # all-zero key, timestamp 0: signing off
+        st.send(plain, arm())
+        assert st.armed(True)
+        assert frames_signed(st) == {False}
+    finally:
+        fleet.stop()
+        st.sock.close()
