@@ -8,10 +8,11 @@ vehicle is brought home. Traffic is on 127.0.0.1 only.
 
 It prints the resident memory of the three processes over time (flat = no leak), the frames the
 ground station sent and received against the frames its log holds (equal = no lost log data),
-and how many vehicles are landed and disarmed at the end.
+and how many vehicles are landed and disarmed at the end; with each memory sample, the mock's own
+clock and how far it has slipped behind its speed-up (the machine not keeping up).
 
-    /tmp/venv/bin/python benchmarks/soak.py [--vehicles 200] [--loss 0.1] [--hours 2] [--speedup 20]
-        [--wall 540] [--max-rate 5] [--seed 1]
+    /tmp/venv/bin/python benchmarks/soak.py [--vehicles 200] [--loss 0.1] [--hours 2] [--speedup 10]
+        [--wall 3000] [--max-rate 5] [--seed 1]
 """
 
 from __future__ import annotations
@@ -100,8 +101,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--vehicles", type=int, default=200)
     p.add_argument("--loss", type=float, default=0.1, help="fraction of messages lost each way")
     p.add_argument("--hours", type=float, default=2.0, help="simulated search time to fly")
-    p.add_argument("--speedup", type=float, default=20.0)
-    p.add_argument("--wall", type=float, default=540.0, help="wall-clock bound on the search, seconds")
+    p.add_argument(
+        "--speedup", type=float, default=10.0, help="the mock's; it slips when the machine cannot keep up"
+    )
+    p.add_argument("--wall", type=float, default=3000.0, help="wall-clock bound on the search, seconds")
     p.add_argument("--max-rate", type=float, default=5.0, help="mock's wall-clock cap per stream, Hz")
     p.add_argument("--seed", type=int, default=1)
     args = p.parse_args(argv)
