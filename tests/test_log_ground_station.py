@@ -43,7 +43,7 @@ class Recorder:
                 self.sent.append(bytes(data))
 
         def recording_receive(ready, now_s):  # type: ignore[no-untyped-def]
-            msgs = receive(ready, now_s)
+            msgs = list(receive(ready, now_s))  # the mock yields them datagram by datagram
             self.received.extend(bytes(m.get_msgbuf()) for m in msgs)
             return msgs
 
