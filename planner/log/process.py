@@ -7,7 +7,8 @@ Here the ground station only appends each frame to a list; a thread ships the li
 a writer process, which runs ``MissionLog``. The writer ignores Ctrl-C (the terminal sends it to
 the whole process group; the planner decides what a Ctrl-C means) and finishes the file when the
 planner closes the log or dies (end of file on the pipe), so even a SIGKILLed planner leaves a
-complete log but for its last tenth of a second or so.
+complete log but for what had not yet left it: a tenth of a second or so on a machine with a core
+to spare; on a starved one the writer falls seconds behind and a SIGKILL takes that backlog.
 """
 
 from __future__ import annotations

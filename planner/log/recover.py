@@ -1,21 +1,22 @@
 """``planner log recover``: a complete, indexed copy of a log whose writer never finished.
 
 Every record the truncated file still holds is copied in order into a new file written by the
-``mcap`` library's ``Writer``, which adds the chunk and message indexes and the summary. Past a
+``mcap`` library's ``Writer`` (its chunk indexes spilled to a temporary file, as the log
+writer's are), which adds the chunk and message indexes and the summary. Past a
 damaged stretch (a chunk failing its CRC) the copy goes on at the next chunk that passes its CRC.
 """
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import dataclass
 from pathlib import Path
 
 from mcap.records import Attachment, Channel, Message, Metadata, Schema
-from mcap.writer import CompressionType, Writer
 
 from planner.log import records as r
 from planner.log.reader import LogStream
-from planner.log.writer import CHUNK_BYTES, LogError
+from planner.log.writer import CHUNK_BYTES, ChunkIndexSpill, LogError, mcap_writer
 
 
 @dataclass(frozen=True)
@@ -41,12 +42,11 @@ def recover(source: str | Path, target: str | Path) -> Recovered:
     messages = generations = 0
     try:
         out = target.open("wb")
+        spill = ChunkIndexSpill(target.parent)
     except OSError as exc:
         raise LogError(f"{target}: cannot write ({exc.strerror or exc})") from None
-    with out:
-        writer = Writer(
-            out, chunk_size=CHUNK_BYTES * 16, compression=CompressionType.ZSTD, enable_data_crcs=True
-        )
+    with out, contextlib.closing(spill):
+        writer = mcap_writer(out, CHUNK_BYTES * 16, spill)
         writer.start(profile=r.PROFILE, library="planner log recover")
         for record in stream:
             if isinstance(record, Schema) and record.id not in schema_ids:

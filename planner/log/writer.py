@@ -23,6 +23,7 @@ import struct
 import tempfile
 import threading
 import time
+import warnings
 from collections.abc import Iterator
 from importlib import metadata
 from pathlib import Path
@@ -90,16 +91,20 @@ class _Record:
 def mcap_writer(file: IO[bytes], chunk_bytes: int, spill: ChunkIndexSpill | None) -> Writer:
     """The library's Writer (zstd, CRCs on the data too) with its chunk indexes kept in ``spill``.
 
-    The list lives in a name-mangled attribute; if a future ``mcap`` renames it this raises rather
-    than silently going back to holding every index in memory (tests/test_log_memory.py checks it).
+    The list lives in a name-mangled attribute; if a future ``mcap`` renames it this warns and
+    keeps them in memory, as the library does (a mission still flies and logs; tests/test_log_memory.py
+    fails, which is where the team hears of it).
     """
     writer = Writer(file, chunk_size=chunk_bytes, compression=CompressionType.ZSTD, enable_data_crcs=True)
     if spill is None:
         return writer
     if getattr(writer, _CHUNK_INDEXES, None) != []:
-        raise LogError(
-            f"mcap {metadata.version('mcap')}: the Writer no longer keeps its chunk indexes in a list"
+        warnings.warn(
+            f"mcap {metadata.version('mcap')}: the Writer no longer keeps its chunk indexes in a list; "
+            "they stay in memory (a long mission's log writer grows)",
+            stacklevel=2,
         )
+        return writer
     setattr(writer, _CHUNK_INDEXES, spill)
     return writer
 
@@ -212,7 +217,7 @@ class MissionLog:
     @property
     def chunk_count(self) -> int:
         """Chunks finished so far: the length of the Writer's chunk-index store."""
-        return len(getattr(self._writer, _CHUNK_INDEXES))
+        return len(getattr(self._writer, _CHUNK_INDEXES, ()))
 
     def flush(self) -> None:
         """End the current chunk and hand it to the OS: what a SIGKILL cannot take away."""
