@@ -2,7 +2,7 @@
 and nest reading the planner needs to cope.
 
     python benchmarks/field_realism.py [--part PART ...] (table dwell tau navigation puff settled
-        turbulence compare, or all)
+        turbulence compare gps, or all)
         [--trials 100] [--seed 1] [--jobs N] [--budget-h 1.0]
         [--figure docs/figures/degradation-sensor-tau.png]
         [--turbulence-figure docs/figures/degradation-turbulence.png]
@@ -48,6 +48,9 @@ MOX = {"kind": "mox", "rise_s": 3.0, "decay_s": 16.0}
 DATASHEET = {"sensor_rise_s": 3.0, "sensor_decay_s": 16.0, "sensor_response_exponent": 0.6}
 """What the ground station knows of its sensor for ``nest_reading = "settled"`` (MOX's constants)."""
 GPS = {"gps_error_m": 1.0, "gps_correlation_s": 60.0, "imperfect_arrival": True}
+GPS_DATASHEET = {"gps_error_m": 1.0}
+"""What the ground station knows of its GNSS receiver (``[flight] gps_error_m``): the engine then
+declares from several readings (planner/engine/uncertain.py)."""
 
 CONDITIONS: dict[str, dict] = {
     "ideal": {},
@@ -63,9 +66,12 @@ FLIGHTS: dict[str, dict] = {
     "paper": {},
     "coping": {"flight": {"dwell_s": 20.0, "nest_reading": "max"}},
     "settled": {"flight": {"dwell_s": 5.0, "nest_reading": "settled", **DATASHEET}},
+    "paper, GPS-aware": {"flight": GPS_DATASHEET},
+    "settled, GPS-aware": {"flight": {"dwell_s": 5.0, "nest_reading": "settled"} | DATASHEET | GPS_DATASHEET},
 }
 """The mission's own flight rule (dwell 1 s, mean of 3), the one chosen by the dwell sweep, and the
-lag-compensating reading with its dwell chosen by the settled sweep (``--part settled``)."""
+lag-compensating reading with its dwell chosen by the settled sweep (``--part settled``); the
+"GPS-aware" ones add the receiver's error to ``[flight]`` (``--part gps``)."""
 
 
 def merged(base: dict, *overrides: dict) -> dict:
@@ -246,6 +252,24 @@ def compare(args: argparse.Namespace) -> None:
         row(args, name, condition, label, CONDITIONS[condition], rule)
 
 
+def gps(args: argparse.Namespace) -> None:
+    """The engine told the GPS error ([flight] gps_error_m) against not told, condition by condition."""
+    print(f"\nGPS-aware declaration, {args.trials} trials each\n\n{HEADER}")
+    for name, condition, flight in (
+        ("paper-4-sources", "puff + lag + GPS", "settled"),
+        ("paper-4-sources", "lag + GPS", "settled"),
+        ("paper-4-sources", "GPS error", "paper"),
+        ("paper-4-sources", "GPS error", "settled"),
+        ("paper-4-sources", "ideal", "paper"),
+        ("paper-4-sources", "puff", "paper"),
+        ("paper-7-sources", "puff + lag + GPS", "settled"),
+        ("paper-7-sources", "lag + GPS", "settled"),
+        ("paper-7-sources", "GPS error", "paper"),
+    ):
+        for rule in (flight, f"{flight}, GPS-aware"):
+            row(args, name, condition, rule, CONDITIONS[condition], FLIGHTS[rule])
+
+
 SETTLED_DWELLS = (2.0, 5.0, 10.0)
 
 
@@ -291,7 +315,7 @@ def turbulence(args: argparse.Namespace) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parts = ("table", "dwell", "tau", "navigation", "puff", "settled", "turbulence", "compare")
+    parts = ("table", "dwell", "tau", "navigation", "puff", "settled", "turbulence", "compare", "gps")
     parser.add_argument("--part", choices=(*parts, "all"), nargs="+", default=["all"])
     parser.add_argument("--trials", type=int, default=100)
     parser.add_argument("--seed", type=int, default=1)
@@ -303,7 +327,7 @@ def main() -> None:
     )
     args = parser.parse_args()
     runs = {"table": table, "dwell": dwell, "tau": tau, "navigation": navigation}
-    runs |= {"puff": puff, "settled": settled, "turbulence": turbulence, "compare": compare}
+    runs |= {"puff": puff, "settled": settled, "turbulence": turbulence, "compare": compare, "gps": gps}
     for part in runs if "all" in args.part else args.part:
         runs[part](args)
 

@@ -201,7 +201,8 @@ def fly(
     on every link, every event, every generation and the result go into it (the caller closes it).
     """
     engine_rng, _ = trial_streams(seed, 0)
-    engine = make_engine(mission.algorithm, mission.area, mission.start, [v.sysid for v in links], engine_rng)
+    ids = [v.sysid for v in links]
+    engine = make_engine(mission.search_config, mission.area, mission.start, ids, engine_rng)
     if engine_hook is not None:
         engine_hook(engine)
     if log is not None:

@@ -79,6 +79,15 @@ class ExtensionsConfig:
     """A group declares its square at the best nest in T0 within b/2 of its best member (the
     swarm's memory, path readings included, not only where the members stand now), and only
     once that nest is at least a generation old, so the group has sampled around it."""
+    position_error_m: Annotated[float, Ge(0), Le(100)] = 0.0
+    """How far the reported positions may be off: the GNSS receiver's horizontal error, standard
+    deviation per axis, metres. A mission sets it from ``[flight] gps_error_m`` (never from the
+    simulation). 0: positions are exact and declaration is the paper's. Above 0 a group declares
+    the reading-weighted mean of the ``max(n_hat, min_group)`` best readings within b/2 of its best
+    member (nests included), and only once such an estimate has stayed within this distance of the
+    same place for ``confirm_generations`` declaration steps in a row (planner/engine/uncertain.py)."""
+    confirm_generations: Annotated[int, Ge(1)] = 3
+    """Declaration steps in a row a peak estimate must be seen at one place (GPS-aware declaration only)."""
 
 
 @dataclass(frozen=True, kw_only=True)

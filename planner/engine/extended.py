@@ -21,6 +21,7 @@ from planner.engine.geometry import FloatArray
 from planner.engine.improved import ImprovedCSA
 from planner.engine.levy import cap_length, levy_steps
 from planner.engine.territory import AreaExhausted, free_fallback_points
+from planner.engine.uncertain import confirmations, weighted_peak
 
 
 def neighbourhood_radius(n_hat: int, robots: int, area: float) -> float:
@@ -61,6 +62,10 @@ class ExtendedCSA(ImprovedCSA):
         self.radius = ext.local_radius or neighbourhood_radius(
             self.config.n_hat, len(self.robot_ids), self.area.area
         )
+        self.peak_estimates = np.empty((0, 2))
+        """The groups' peak estimates of the last declaration step (GPS-aware declaration only)."""
+        self.peak_runs = np.empty(0, dtype=np.int64)
+        """For each of them, how many declaration steps in a row one has been there."""
 
     # -- what the robots learn -----------------------------------------------------------------
 
@@ -102,6 +107,36 @@ class ExtendedCSA(ImprovedCSA):
         return max(self.config.n_hat, self.config.extensions.min_group)
 
     def _group_peak(self, members: NDArray[np.intp]) -> tuple[FloatArray, float] | None:
+        peak = self._best_of_group(members)
+        if peak is None or self.config.extensions.position_error_m == 0:
+            return peak
+        return self._navigation_peak(peak[0]), peak[1]
+
+    def _navigation_peak(self, point: FloatArray) -> FloatArray:
+        """The peak estimate under GPS error: the weighted mean of the best readings around ``point``."""
+        current = self.active & np.isfinite(self.readings)
+        nests = self._eligible_nests()
+        points = np.vstack([self.positions[current], self.nest_positions[nests]])
+        values = np.concatenate([self.readings[current], self.nest_fitness[nests]])
+        return weighted_peak(points, values, point, self.config.territory_side / 2, self._group_size)
+
+    def _declare(self) -> None:
+        self._seen: list[tuple[FloatArray, int]] = []
+        super()._declare()
+        if self.config.extensions.position_error_m > 0:
+            self.peak_estimates = np.array([p for p, _ in self._seen], dtype=float).reshape(-1, 2)
+            self.peak_runs = np.array([n for _, n in self._seen], dtype=np.int64)
+
+    def _settled(self, point: FloatArray) -> bool:
+        """With GPS error also: a peak estimate has been here for ``confirm_generations`` steps in a row."""
+        ext = self.config.extensions
+        if ext.position_error_m == 0:
+            return super()._settled(point)
+        run = confirmations(self.peak_estimates, self.peak_runs, point, ext.position_error_m)
+        self._seen.append((np.asarray(point, dtype=float).copy(), run))
+        return super()._settled(point) and run >= ext.confirm_generations
+
+    def _best_of_group(self, members: NDArray[np.intp]) -> tuple[FloatArray, float] | None:
         gate = self.config.extensions.declare_gate * self.config.gas_threshold
         if not self.config.extensions.peak_declaration:
             peak = super()._group_peak(members)
@@ -194,9 +229,14 @@ class ExtendedCSA(ImprovedCSA):
         data = super().to_dict()
         data["visited"] = self.visited.tolist()
         data["nest_generation"] = self.nest_generation.tolist()
+        if self.config.extensions.position_error_m > 0:  # GPS-aware declaration's memory only
+            data["peak_estimates"] = self.peak_estimates.tolist()
+            data["peak_runs"] = self.peak_runs.tolist()
         return data
 
     def _load(self, data: dict[str, Any]) -> None:
         super()._load(data)
         self.visited = np.array(data["visited"], dtype=bool).reshape(self._shape)
         self.nest_generation = np.array(data["nest_generation"], dtype=np.int64)
+        self.peak_estimates = np.array(data.get("peak_estimates", []), dtype=float).reshape(-1, 2)
+        self.peak_runs = np.array(data.get("peak_runs", []), dtype=np.int64)

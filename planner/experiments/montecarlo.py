@@ -72,7 +72,7 @@ def build_trial(mission: Mission, seed: int, trial: int) -> tuple[ClassicalCSA, 
     engine_rng, world_rng = trial_streams(seed, trial)
     plume = mean_plume(sim)  # ground truth (the sources) and the steady map; the fleet samples ``field``
     engine = make_engine(
-        mission.algorithm,
+        mission.search_config,
         mission.area,
         mission.start,
         range(1, mission.swarm.robots + 1),

@@ -107,7 +107,8 @@ def verify(log: LogContents) -> Verification:
     mission = logged_mission(log)
     assert log.run is not None
     engine_rng, _ = trial_streams(log.run.seed, 0)
-    engine = make_engine(mission.algorithm, mission.area, mission.start, list(log.run.vehicles), engine_rng)
+    ids = list(log.run.vehicles)
+    engine = make_engine(mission.search_config, mission.area, mission.start, ids, engine_rng)
     fleet = ReplayFleet(log.generations)
     note = ""
     try:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Annotated, ClassVar, Literal
 
 from annotated_types import Ge, Gt, Le, Len
@@ -92,6 +92,10 @@ class Flight:
     """The gas sensor's decay time constant from its datasheet, s (TGS2620: 16); for "settled"."""
     sensor_response_exponent: Annotated[float, Gt(0), Le(2)] = 1.0
     """alpha of the sensor's signal ~ c^alpha, through which its calibrated readings lag; for "settled"."""
+    gps_error_m: Annotated[float, Ge(0), Le(100)] = 0.0
+    """The GNSS receiver's horizontal position error from its datasheet, standard deviation per
+    axis, metres (0: positions taken as exact). The engine is told it (``Mission.search_config``)
+    and declares sources from several readings when it is above 0; never read from the simulation."""
     gas_message: Annotated[str, Len(1, 10)] = "GAS"
     """NAMED_VALUE_FLOAT name of the gas reading."""
     max_gas_reading: Annotated[float, Gt(0)] = 1e6
@@ -232,6 +236,11 @@ class Mission:
                 f"algorithm.n_hat ({self.algorithm.n_hat}) exceeds swarm.robots "
                 f"({self.swarm.robots}): no territory could ever be declared"
             )
+        if self.algorithm.extensions.position_error_m != 0:
+            raise ValueError(
+                "algorithm.extensions.position_error_m is set from flight.gps_error_m "
+                "(the GNSS receiver's datasheet error): set that instead"
+            )
         if self.vehicles is not None:
             try:
                 links = self.vehicle_links
@@ -260,6 +269,14 @@ class Mission:
     @property
     def start(self) -> Rect:
         return self.swarm.start or self.area
+
+    @property
+    def search_config(self) -> SearchConfig:
+        """What the engine is built with: ``[algorithm]``, told the navigation error of ``[flight]``."""
+        if self.flight.gps_error_m == 0:
+            return self.algorithm
+        ext = replace(self.algorithm.extensions, position_error_m=self.flight.gps_error_m)
+        return replace(self.algorithm, extensions=ext)
 
     @property
     def vehicle_links(self) -> tuple[VehicleLink, ...]:
