@@ -2,7 +2,7 @@
 and nest reading the planner needs to cope.
 
     python benchmarks/field_realism.py [--part PART ...] (table dwell tau navigation puff settled
-        turbulence compare gps, or all)
+        turbulence compare gps confirm failures, or all)
         [--trials 100] [--seed 1] [--jobs N] [--budget-h 1.0]
         [--figure docs/figures/degradation-sensor-tau.png]
         [--turbulence-figure docs/figures/degradation-turbulence.png]
@@ -26,6 +26,8 @@ import os
 import time
 import tomllib
 from pathlib import Path
+
+import numpy as np
 
 from planner.experiments.montecarlo import Summary, run_trials, summarise
 from planner.mission import Mission, parse_mission
@@ -174,6 +176,14 @@ def tau(args: argparse.Namespace) -> None:
             "settled (dwell 5 s, the sensor's constants)",
             lambda t: {**FLIGHTS["settled"]["flight"], "sensor_rise_s": 3.0 * t / 16.0, "sensor_decay_s": t},
         ),
+        (
+            "settled, GPS-aware",
+            lambda t: {
+                **FLIGHTS["settled, GPS-aware"]["flight"],
+                "sensor_rise_s": 3.0 * t / 16.0,
+                "sensor_decay_s": t,
+            },
+        ),
     ):
         points = []
         for t in TAUS:
@@ -270,6 +280,64 @@ def gps(args: argparse.Namespace) -> None:
             row(args, name, condition, rule, CONDITIONS[condition], FLIGHTS[rule])
 
 
+def confirm(args: argparse.Namespace) -> None:
+    """GPS-aware declaration against its confirmation steps (1: the weighted estimate alone)."""
+    print(f"\nConfirmation steps, paper-4-sources, GPS error, {args.trials} trials each\n\n{HEADER}")
+    for steps in (1, 2, 3, 4):
+        steps_rule = {"algorithm": {"extensions": {"confirm_generations": steps}}}
+        rule = merged(FLIGHTS["paper, GPS-aware"], steps_rule)
+        label = f"paper, GPS-aware, confirm_generations = {steps}"
+        row(args, "paper-4-sources", "GPS error", label, CONDITIONS["GPS error"], rule)
+
+
+def failure_modes(results: list, truth: np.ndarray) -> dict[str, int]:
+    """Failing trials by what went wrong with their declarations (a source declared more than b/2
+    off counts once as false and once as missed, with as many declarations as sources)."""
+    modes = {"one or more declared off-source": 0, "duplicate": 0, "too few": 0, "too many": 0, "other": 0}
+    for r in results:
+        if r.success:
+            continue
+        declared = np.array(r.declared, dtype=float).reshape(-1, 2)
+        nearest = np.linalg.norm(declared[:, None, :] - truth[None], axis=-1).argmin(axis=1)
+        if len(declared) < len(truth):
+            modes["too few"] += 1
+        elif len(declared) > len(truth):
+            modes["too many"] += 1
+        elif len(set(nearest.tolist())) < len(truth):
+            modes["duplicate"] += 1
+        elif r.false_declarations:
+            modes["one or more declared off-source"] += 1
+        else:
+            modes["other"] += 1
+    return modes
+
+
+def failures(args: argparse.Namespace) -> None:
+    """Why GPS error fails trials: the failing trials' declarations, blind and GPS-aware."""
+    print(f"\nFailure modes, paper-4-sources, {args.trials} trials each\n")
+    print("| condition | flight | failed | failure modes | declarations' distance to nearest source m |")
+    print("|---|---|---|---|---|")
+    for condition, flight in (
+        ("GPS error", "paper"),
+        ("GPS error", "paper, GPS-aware"),
+        ("puff + lag + GPS", "settled"),
+        ("puff + lag + GPS", "settled, GPS-aware"),
+    ):
+        m = mission("paper-4-sources", args.budget_h, CONDITIONS[condition], FLIGHTS[flight])
+        truth = np.array([[s.x, s.y] for s in m.simulation.sources])
+        results = run_trials(m, args.trials, args.seed, args.jobs)
+        declared = np.array([p for r in results for p in r.declared], dtype=float).reshape(-1, 2)
+        error = np.linalg.norm(declared[:, None, :] - truth[None], axis=-1).min(axis=1)
+        modes = failure_modes(results, truth)
+        text = ", ".join(f"{k}: {v}" for k, v in modes.items() if v) or "-"
+        print(
+            f"| {condition} | {flight} | {sum(not r.success for r in results)} | {text} | mean "
+            f"{error.mean():.2f}, 95th percentile {np.quantile(error, 0.95):.2f}, "
+            f"beyond b/2: {int((error > m.algorithm.territory_side / 2).sum())} of {len(error)} |",
+            flush=True,
+        )
+
+
 SETTLED_DWELLS = (2.0, 5.0, 10.0)
 
 
@@ -293,6 +361,7 @@ def turbulence(args: argparse.Namespace) -> None:
     curves: dict[str, list[dict]] = {}
     for label, extra, flight in (
         ("puff + lag + GPS, settled (dwell 5 s)", {"sensor": MOX, "navigation": GPS}, "settled"),
+        ("puff + lag + GPS, settled, GPS-aware", {"sensor": MOX, "navigation": GPS}, "settled, GPS-aware"),
         ("puff only, paper flight", {}, "paper"),
     ):
         points = []
@@ -315,7 +384,8 @@ def turbulence(args: argparse.Namespace) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parts = ("table", "dwell", "tau", "navigation", "puff", "settled", "turbulence", "compare", "gps")
+    parts = ("table", "dwell", "tau", "navigation", "puff", "settled", "turbulence", "compare")
+    parts += ("gps", "confirm", "failures")
     parser.add_argument("--part", choices=(*parts, "all"), nargs="+", default=["all"])
     parser.add_argument("--trials", type=int, default=100)
     parser.add_argument("--seed", type=int, default=1)
@@ -328,6 +398,7 @@ def main() -> None:
     args = parser.parse_args()
     runs = {"table": table, "dwell": dwell, "tau": tau, "navigation": navigation}
     runs |= {"puff": puff, "settled": settled, "turbulence": turbulence, "compare": compare, "gps": gps}
+    runs |= {"confirm": confirm, "failures": failures}
     for part in runs if "all" in args.part else args.part:
         runs[part](args)
 
