@@ -102,9 +102,9 @@ def test_the_engine_is_told_the_gps_error_of_the_flight_block_only():
     assert m.algorithm.extensions.position_error_m == 0.0
     plain = mission()
     assert plain.search_config is plain.algorithm
-    with pytest.raises(MissionError, match="flight.gps_error_m"):
+    with pytest.raises(MissionError, match=r"position_error_m is set from flight\.gps_error_m"):
         mission(extensions={"position_error_m": 1.0})
-    with pytest.raises(MissionError, match="flight.gps_error_m"):
+    with pytest.raises(MissionError, match=r"flight\.gps_error_m"):
         mission({"gps_error_m": -1.0})
 
 
