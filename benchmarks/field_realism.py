@@ -282,12 +282,12 @@ def gps(args: argparse.Namespace) -> None:
 
 def confirm(args: argparse.Namespace) -> None:
     """GPS-aware declaration against its confirmation steps (1: the weighted estimate alone)."""
-    print(f"\nConfirmation steps, paper-4-sources, GPS error, {args.trials} trials each\n\n{HEADER}")
-    for steps in (1, 2, 3, 4):
-        steps_rule = {"algorithm": {"extensions": {"confirm_generations": steps}}}
-        rule = merged(FLIGHTS["paper, GPS-aware"], steps_rule)
-        label = f"paper, GPS-aware, confirm_generations = {steps}"
-        row(args, "paper-4-sources", "GPS error", label, CONDITIONS["GPS error"], rule)
+    print(f"\nConfirmation steps, paper-4-sources, {args.trials} trials each\n\n{HEADER}")
+    for condition, flight in (("GPS error", "paper, GPS-aware"), ("puff + lag + GPS", "settled, GPS-aware")):
+        for steps in (1, 2, 3, 4):
+            rule = merged(FLIGHTS[flight], {"algorithm": {"extensions": {"confirm_generations": steps}}})
+            label = f"{flight}, confirm_generations = {steps}"
+            row(args, "paper-4-sources", condition, label, CONDITIONS[condition], rule)
 
 
 def failure_modes(results: list, truth: np.ndarray) -> dict[str, int]:
@@ -317,13 +317,19 @@ def failures(args: argparse.Namespace) -> None:
     print(f"\nFailure modes, paper-4-sources, {args.trials} trials each\n")
     print("| condition | flight | failed | failure modes | declarations' distance to nearest source m |")
     print("|---|---|---|---|---|")
-    for condition, flight in (
-        ("GPS error", "paper"),
-        ("GPS error", "paper, GPS-aware"),
-        ("puff + lag + GPS", "settled"),
-        ("puff + lag + GPS", "settled, GPS-aware"),
+    estimate_only = {"algorithm": {"extensions": {"confirm_generations": 1}}}
+    for condition, flight, rule in (
+        ("GPS error", "paper", FLIGHTS["paper"]),
+        ("GPS error", "paper, GPS-aware", FLIGHTS["paper, GPS-aware"]),
+        (
+            "GPS error",
+            "paper, GPS-aware, confirm_generations = 1",
+            merged(FLIGHTS["paper, GPS-aware"], estimate_only),
+        ),
+        ("puff + lag + GPS", "settled", FLIGHTS["settled"]),
+        ("puff + lag + GPS", "settled, GPS-aware", FLIGHTS["settled, GPS-aware"]),
     ):
-        m = mission("paper-4-sources", args.budget_h, CONDITIONS[condition], FLIGHTS[flight])
+        m = mission("paper-4-sources", args.budget_h, CONDITIONS[condition], rule)
         truth = np.array([[s.x, s.y] for s in m.simulation.sources])
         results = run_trials(m, args.trials, args.seed, args.jobs)
         declared = np.array([p for r in results for p in r.declared], dtype=float).reshape(-1, 2)
