@@ -319,6 +319,7 @@ def failures(args: argparse.Namespace) -> None:
     print("|---|---|---|---|---|")
     estimate_only = {"algorithm": {"extensions": {"confirm_generations": 1}}}
     for condition, flight, rule in (
+        ("ideal", "paper", FLIGHTS["paper"]),
         ("GPS error", "paper", FLIGHTS["paper"]),
         ("GPS error", "paper, GPS-aware", FLIGHTS["paper, GPS-aware"]),
         (
@@ -338,7 +339,7 @@ def failures(args: argparse.Namespace) -> None:
         text = ", ".join(f"{k}: {v}" for k, v in modes.items() if v) or "-"
         print(
             f"| {condition} | {flight} | {sum(not r.success for r in results)} | {text} | mean "
-            f"{error.mean():.2f}, 95th percentile {np.quantile(error, 0.95):.2f}, "
+            f"{error.mean():.2f}, 95th percentile {np.quantile(error, 0.95):.2f}, max {error.max():.2f}, "
             f"beyond b/2: {int((error > m.algorithm.territory_side / 2).sum())} of {len(error)} |",
             flush=True,
         )
