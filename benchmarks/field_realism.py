@@ -2,7 +2,7 @@
 and nest reading the planner needs to cope.
 
     python benchmarks/field_realism.py [--part PART ...] (table dwell tau navigation puff settled
-        turbulence compare, or all)
+        turbulence compare gps confirm failures, or all)
         [--trials 100] [--seed 1] [--jobs N] [--budget-h 1.0]
         [--figure docs/figures/degradation-sensor-tau.png]
         [--turbulence-figure docs/figures/degradation-turbulence.png]
@@ -27,6 +27,8 @@ import time
 import tomllib
 from pathlib import Path
 
+import numpy as np
+
 from planner.experiments.montecarlo import Summary, run_trials, summarise
 from planner.mission import Mission, parse_mission
 
@@ -48,6 +50,9 @@ MOX = {"kind": "mox", "rise_s": 3.0, "decay_s": 16.0}
 DATASHEET = {"sensor_rise_s": 3.0, "sensor_decay_s": 16.0, "sensor_response_exponent": 0.6}
 """What the ground station knows of its sensor for ``nest_reading = "settled"`` (MOX's constants)."""
 GPS = {"gps_error_m": 1.0, "gps_correlation_s": 60.0, "imperfect_arrival": True}
+GPS_DATASHEET = {"gps_error_m": 1.0}
+"""What the ground station knows of its GNSS receiver (``[flight] gps_error_m``): the engine then
+declares from several readings (planner/engine/uncertain.py)."""
 
 CONDITIONS: dict[str, dict] = {
     "ideal": {},
@@ -63,9 +68,12 @@ FLIGHTS: dict[str, dict] = {
     "paper": {},
     "coping": {"flight": {"dwell_s": 20.0, "nest_reading": "max"}},
     "settled": {"flight": {"dwell_s": 5.0, "nest_reading": "settled", **DATASHEET}},
+    "paper, GPS-aware": {"flight": GPS_DATASHEET},
+    "settled, GPS-aware": {"flight": {"dwell_s": 5.0, "nest_reading": "settled"} | DATASHEET | GPS_DATASHEET},
 }
 """The mission's own flight rule (dwell 1 s, mean of 3), the one chosen by the dwell sweep, and the
-lag-compensating reading with its dwell chosen by the settled sweep (``--part settled``)."""
+lag-compensating reading with its dwell chosen by the settled sweep (``--part settled``); the
+"GPS-aware" ones add the receiver's error to ``[flight]`` (``--part gps``)."""
 
 
 def merged(base: dict, *overrides: dict) -> dict:
@@ -168,6 +176,14 @@ def tau(args: argparse.Namespace) -> None:
             "settled (dwell 5 s, the sensor's constants)",
             lambda t: {**FLIGHTS["settled"]["flight"], "sensor_rise_s": 3.0 * t / 16.0, "sensor_decay_s": t},
         ),
+        (
+            "settled, GPS-aware",
+            lambda t: {
+                **FLIGHTS["settled, GPS-aware"]["flight"],
+                "sensor_rise_s": 3.0 * t / 16.0,
+                "sensor_decay_s": t,
+            },
+        ),
     ):
         points = []
         for t in TAUS:
@@ -246,6 +262,89 @@ def compare(args: argparse.Namespace) -> None:
         row(args, name, condition, label, CONDITIONS[condition], rule)
 
 
+def gps(args: argparse.Namespace) -> None:
+    """The engine told the GPS error ([flight] gps_error_m) against not told, condition by condition."""
+    print(f"\nGPS-aware declaration, {args.trials} trials each\n\n{HEADER}")
+    for name, condition, flight in (
+        ("paper-4-sources", "puff + lag + GPS", "settled"),
+        ("paper-4-sources", "lag + GPS", "settled"),
+        ("paper-4-sources", "GPS error", "paper"),
+        ("paper-4-sources", "GPS error", "settled"),
+        ("paper-4-sources", "ideal", "paper"),
+        ("paper-4-sources", "puff", "paper"),
+        ("paper-7-sources", "puff + lag + GPS", "settled"),
+        ("paper-7-sources", "lag + GPS", "settled"),
+        ("paper-7-sources", "GPS error", "paper"),
+    ):
+        for rule in (flight, f"{flight}, GPS-aware"):
+            row(args, name, condition, rule, CONDITIONS[condition], FLIGHTS[rule])
+
+
+def confirm(args: argparse.Namespace) -> None:
+    """GPS-aware declaration against its confirmation steps (1: the weighted estimate alone)."""
+    print(f"\nConfirmation steps, paper-4-sources, {args.trials} trials each\n\n{HEADER}")
+    for condition, flight in (("GPS error", "paper, GPS-aware"), ("puff + lag + GPS", "settled, GPS-aware")):
+        for steps in (1, 2, 3, 4):
+            rule = merged(FLIGHTS[flight], {"algorithm": {"extensions": {"confirm_generations": steps}}})
+            label = f"{flight}, confirm_generations = {steps}"
+            row(args, "paper-4-sources", condition, label, CONDITIONS[condition], rule)
+
+
+def failure_modes(results: list, truth: np.ndarray) -> dict[str, int]:
+    """Failing trials by what went wrong with their declarations (a source declared more than b/2
+    off counts once as false and once as missed, with as many declarations as sources)."""
+    modes = {"one or more declared off-source": 0, "duplicate": 0, "too few": 0, "too many": 0, "other": 0}
+    for r in results:
+        if r.success:
+            continue
+        declared = np.array(r.declared, dtype=float).reshape(-1, 2)
+        nearest = np.linalg.norm(declared[:, None, :] - truth[None], axis=-1).argmin(axis=1)
+        if len(declared) < len(truth):
+            modes["too few"] += 1
+        elif len(declared) > len(truth):
+            modes["too many"] += 1
+        elif len(set(nearest.tolist())) < len(truth):
+            modes["duplicate"] += 1
+        elif r.false_declarations:
+            modes["one or more declared off-source"] += 1
+        else:
+            modes["other"] += 1
+    return modes
+
+
+def failures(args: argparse.Namespace) -> None:
+    """Why GPS error fails trials: the failing trials' declarations, blind and GPS-aware."""
+    print(f"\nFailure modes, paper-4-sources, {args.trials} trials each\n")
+    print("| condition | flight | failed | failure modes | declarations' distance to nearest source m |")
+    print("|---|---|---|---|---|")
+    estimate_only = {"algorithm": {"extensions": {"confirm_generations": 1}}}
+    for condition, flight, rule in (
+        ("ideal", "paper", FLIGHTS["paper"]),
+        ("GPS error", "paper", FLIGHTS["paper"]),
+        ("GPS error", "paper, GPS-aware", FLIGHTS["paper, GPS-aware"]),
+        (
+            "GPS error",
+            "paper, GPS-aware, confirm_generations = 1",
+            merged(FLIGHTS["paper, GPS-aware"], estimate_only),
+        ),
+        ("puff + lag + GPS", "settled", FLIGHTS["settled"]),
+        ("puff + lag + GPS", "settled, GPS-aware", FLIGHTS["settled, GPS-aware"]),
+    ):
+        m = mission("paper-4-sources", args.budget_h, CONDITIONS[condition], rule)
+        truth = np.array([[s.x, s.y] for s in m.simulation.sources])
+        results = run_trials(m, args.trials, args.seed, args.jobs)
+        declared = np.array([p for r in results for p in r.declared], dtype=float).reshape(-1, 2)
+        error = np.linalg.norm(declared[:, None, :] - truth[None], axis=-1).min(axis=1)
+        modes = failure_modes(results, truth)
+        text = ", ".join(f"{k}: {v}" for k, v in modes.items() if v) or "-"
+        print(
+            f"| {condition} | {flight} | {sum(not r.success for r in results)} | {text} | mean "
+            f"{error.mean():.2f}, 95th percentile {np.quantile(error, 0.95):.2f}, max {error.max():.2f}, "
+            f"beyond b/2: {int((error > m.algorithm.territory_side / 2).sum())} of {len(error)} |",
+            flush=True,
+        )
+
+
 SETTLED_DWELLS = (2.0, 5.0, 10.0)
 
 
@@ -269,6 +368,7 @@ def turbulence(args: argparse.Namespace) -> None:
     curves: dict[str, list[dict]] = {}
     for label, extra, flight in (
         ("puff + lag + GPS, settled (dwell 5 s)", {"sensor": MOX, "navigation": GPS}, "settled"),
+        ("puff + lag + GPS, settled, GPS-aware", {"sensor": MOX, "navigation": GPS}, "settled, GPS-aware"),
         ("puff only, paper flight", {}, "paper"),
     ):
         points = []
@@ -292,6 +392,7 @@ def turbulence(args: argparse.Namespace) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parts = ("table", "dwell", "tau", "navigation", "puff", "settled", "turbulence", "compare")
+    parts += ("gps", "confirm", "failures")
     parser.add_argument("--part", choices=(*parts, "all"), nargs="+", default=["all"])
     parser.add_argument("--trials", type=int, default=100)
     parser.add_argument("--seed", type=int, default=1)
@@ -303,7 +404,8 @@ def main() -> None:
     )
     args = parser.parse_args()
     runs = {"table": table, "dwell": dwell, "tau": tau, "navigation": navigation}
-    runs |= {"puff": puff, "settled": settled, "turbulence": turbulence, "compare": compare}
+    runs |= {"puff": puff, "settled": settled, "turbulence": turbulence, "compare": compare, "gps": gps}
+    runs |= {"confirm": confirm, "failures": failures}
     for part in runs if "all" in args.part else args.part:
         runs[part](args)
 
