@@ -75,6 +75,11 @@ class ExtensionsConfig:
     declare_gate: Annotated[float, Ge(1)] = 1.0
     """A group declares only where its best reading is at least this multiple of ``gas_threshold``
     (1: the gas gate as it is)."""
+    bridge_reach: Annotated[float, Gt(0)] | None = None
+    """A new square that overlaps several territories merges (10) only those whose sources lie
+    within this many territory sides b of the source of the one it is nearest to; the others stay
+    apart (``territory.merge_near``), so a chain of squares on the low gas between two sources does
+    not make them one declaration. None: always merge, as in the paper."""
     peak_declaration: bool = False
     """A group declares its square at the best nest in T0 within b/2 of its best member (the
     swarm's memory, path readings included, not only where the members stand now), and only

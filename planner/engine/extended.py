@@ -20,7 +20,7 @@ from scipy.optimize import linear_sum_assignment
 from planner.engine.geometry import FloatArray
 from planner.engine.improved import ImprovedCSA
 from planner.engine.levy import cap_length, levy_steps
-from planner.engine.territory import AreaExhausted, free_fallback_points
+from planner.engine.territory import AreaExhausted, Territory, free_fallback_points, merge_near
 
 
 def neighbourhood_radius(n_hat: int, robots: int, area: float) -> float:
@@ -115,6 +115,12 @@ class ExtendedCSA(ImprovedCSA):
         if fitness[k] < gate or self.nest_generation[k] >= self.generation:
             return None
         return self.nest_positions[k], float(fitness[k])
+
+    def _merge(self, new: Territory) -> list[Territory]:
+        reach, side = self.config.extensions.bridge_reach, self.config.territory_side
+        if reach is None:
+            return super()._merge(new)
+        return merge_near(self.territories, new, side, reach * side)
 
     def _visit(self, points: FloatArray) -> None:
         if len(points) == 0:

@@ -115,11 +115,15 @@ class ImprovedCSA(ClassicalCSA):
                 continue
             square = (float(point[0]), float(point[1]))
             new = Territory(squares=(square,), readings=(reading,), generation=self.generation)
-            self.territories = merge_territory(self.territories, new, cfg.territory_side)
+            self.territories = self._merge(new)
             changed = True
         if changed:
             self._rebuild_geometry()
             self._version += 1
+
+    def _merge(self, new: Territory) -> list[Territory]:
+        """The territories with ``new`` added: merged with every one it overlaps, equation (10)."""
+        return merge_territory(self.territories, new, self.config.territory_side)
 
     @property
     def _group_size(self) -> int:

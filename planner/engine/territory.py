@@ -91,13 +91,7 @@ def merge_territory(territories: list[Territory], new: Territory, side: float) -
     overlapping = [t for t in territories if squares_overlap(np.asarray(t.squares), new_squares, side)]
     if not overlapping:
         return [*territories, new]
-    kept = [t for t in territories if not any(t is o for o in overlapping)]
-    merged = Territory(
-        squares=sum((t.squares for t in overlapping), ()) + new.squares,
-        readings=sum((t.readings for t in overlapping), ()) + new.readings,
-        generation=min(t.generation for t in overlapping),
-    )
-    return [*kept, merged]
+    return _merged(territories, overlapping, new)
 
 
 def free_fallback_points(area: Rect, centres: FloatArray, side: float) -> FloatArray:
@@ -155,3 +149,34 @@ def expel(
 
 class AreaExhausted(RuntimeError):
     """No free area is left outside the territories: the search has nowhere to go."""
+
+
+def merge_near(territories: list[Territory], new: Territory, side: float, reach: float) -> list[Territory]:
+    """Equation (10), except that ``new`` never bridges two territories whose sources are far apart.
+
+    ``new`` joins the territory it overlaps nearest (Chebyshev distance between squares) and,
+    with it, every other one it overlaps whose source lies within ``reach`` metres of that
+    territory's source; the others stay territories of their own. A declaration on a plume's tail
+    lies within about one square side of its source (the gas threshold is set so), while two
+    sources a few sides apart are often joined by a chain of squares just above the threshold,
+    which (10) would merge into one declaration.
+    """
+    new_squares = np.asarray(new.squares)
+    overlapping = [t for t in territories if squares_overlap(np.asarray(t.squares), new_squares, side)]
+    if not overlapping:
+        return [*territories, new]
+    gap = [float(chebyshev_distance(np.asarray(t.squares), new_squares).min()) for t in overlapping]
+    anchor = np.asarray(overlapping[int(np.argmin(gap))].source)
+    joined = [t for t in overlapping if float(np.hypot(*(np.asarray(t.source) - anchor))) <= reach]
+    return _merged(territories, joined, new)
+
+
+def _merged(territories: list[Territory], joined: list[Territory], new: Territory) -> list[Territory]:
+    """``territories`` with ``joined`` (not empty) and ``new`` replaced by their union."""
+    others = [t for t in territories if not any(t is j for j in joined)]
+    merged = Territory(
+        squares=sum((t.squares for t in joined), ()) + new.squares,
+        readings=sum((t.readings for t in joined), ()) + new.readings,
+        generation=min(t.generation for t in joined),
+    )
+    return [*others, merged]
