@@ -112,15 +112,15 @@ class ExtendedCSA(ImprovedCSA):
         near = offset <= self.config.territory_side / 2
         fitness = np.where(near, fitness, -np.inf)
         k = int(np.argmax(fitness))
-        if fitness[k] < gate or self.nest_generation[k] >= self.generation:
+        if fitness[k] < gate or self.nest_generation[k] > self.generation - self.config.extensions.peak_age:
             return None
         return self.nest_positions[k], float(fitness[k])
 
     def _merge(self, new: Territory) -> list[Territory]:
-        reach, side = self.config.extensions.bridge_reach, self.config.territory_side
-        if reach is None:
+        ext, side = self.config.extensions, self.config.territory_side
+        if ext.bridge_reach is None:
             return super()._merge(new)
-        return merge_near(self.territories, new, side, reach * side)
+        return merge_near(self.territories, new, side, ext.bridge_reach * side, ext.source_gain)
 
     def _visit(self, points: FloatArray) -> None:
         if len(points) == 0:
