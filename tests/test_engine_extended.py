@@ -38,6 +38,7 @@ OFF = ExtensionsConfig(
     path_readings=False,
     min_group=1,
     peak_declaration=False,
+    bridge_reach=None,
 )
 PLUME = Plume(
     (Source(10, 10, 12.0), Source(23, 45, 7.0), Source(45, 10, 6.0), Source(40, 45, 7.0)), PlumeModel()
@@ -201,10 +202,12 @@ def territories_after(e, positions, readings):
 def test_a_pair_does_not_declare_three_do():
     pair = [[20.0, 20.0], [21.0, 20.0], [40.0, 40.0]]
     for min_group, declared in ((3, 0), (2, 1)):
-        e = engine(seed=0, robots=3, n_hat=2, extensions=ExtensionsConfig(min_group=min_group))
+        ext = ExtensionsConfig(min_group=min_group, peak_declaration=False)
+        e = engine(seed=0, robots=3, n_hat=2, extensions=ext)
         assert len(territories_after(e, pair, [1.0, 0.8, 0.0])) == declared
     three = [[20.0, 20.0], [21.0, 20.0], [20.0, 21.0]]
-    assert len(territories_after(engine(seed=0, robots=3, n_hat=2), three, [1.0, 0.8, 0.5])) == 1
+    e = engine(seed=0, robots=3, n_hat=2, extensions=ExtensionsConfig(peak_declaration=False))
+    assert len(territories_after(e, three, [1.0, 0.8, 0.5])) == 1
 
 
 def test_peak_declaration_waits_a_generation_and_declares_at_the_best_nest():
@@ -213,7 +216,7 @@ def test_peak_declaration_waits_a_generation_and_declares_at_the_best_nest():
         robots=5,
         n_hat=3,
         discovery_rate=0.0,
-        extensions=ExtensionsConfig(peak_declaration=True, path_readings=True),
+        extensions=ExtensionsConfig(peak_declaration=True, peak_age=1, path_readings=True),
     )
     t = e.ask()
     e.tell(t.robot_ids, t.positions, np.zeros(5))
@@ -225,6 +228,42 @@ def test_peak_declaration_waits_a_generation_and_declares_at_the_best_nest():
     e.ask()
     e.tell(t.robot_ids, group, [1.0, 0.8, 0.5, 0.0, 0.0])
     assert [t.source for t in e.territories] == [(21.5, 20.5)]
+
+
+def test_the_default_declares_once_the_best_nest_has_stood_for_peak_age_generations():
+    e = engine(seed=0, robots=5, n_hat=3, discovery_rate=0.0)
+    assert e.config.extensions.peak_declaration and e.config.extensions.peak_age == 3
+    t = e.ask()
+    e.tell(t.robot_ids, t.positions, np.zeros(5))
+    group = np.array([[20.0, 20.0], [21.0, 20.0], [20.0, 21.0], [45.0, 45.0], [5.0, 45.0]])
+    declared = []
+    for _ in range(4):
+        e.ask()
+        e.tell(t.robot_ids, group, [1.0, 0.8, 0.5, 0.0, 0.0])
+        declared.append(len(e.territories))
+    assert declared == [0, 0, 0, 1]  # the nest is set in the first of these, then stands 3 generations
+    assert [t.source for t in e.territories] == [(20.0, 20.0)]
+
+
+def test_a_group_between_two_far_territories_does_not_merge_them():
+    """bridge_reach: a chain square on the low gas between two sources keeps them two declarations."""
+    declared = {}
+    for reach in (None, 1.5):
+        ext = ExtensionsConfig(peak_declaration=False, bridge_reach=reach)
+        e = engine(seed=0, robots=9, n_hat=3, discovery_rate=0.0, extensions=ext)
+        t = e.ask()
+        e.tell(t.robot_ids, t.positions, np.zeros(9))
+        far = [[45.0, 45.0]] * 3
+        sources = [[10.0, 10.0], [10.5, 10.0], [10.0, 10.5], [21.0, 10.0], [21.5, 10.0], [21.0, 10.5]]
+        e.ask()
+        e.tell(t.robot_ids, sources + far, [5.0, 4.0, 4.0, 6.0, 5.0, 5.0, 0.0, 0.0, 0.0])
+        assert len(e.territories) == 2
+        bridge = [[15.6, 10.0], [15.6, 10.5], [15.9, 10.0]]  # overlaps both squares, on low gas
+        e.ask()
+        e.tell(t.robot_ids, far + bridge + far, [0.0] * 3 + [0.4, 0.35, 0.35] + [0.0] * 3)
+        declared[reach] = sorted(e.declared_sources.tolist())
+    assert declared[None] == [[21.0, 10.0]]  # the paper's (10): one declaration for two sources
+    assert declared[1.5] == [[10.0, 10.0], [21.0, 10.0]]
 
 
 def test_state_with_coverage_and_nest_ages_round_trips():
@@ -287,5 +326,6 @@ def test_a_mission_sets_the_extensions_and_rejects_unknown_ones(tmp_path):
 def test_the_declaration_gate_asks_for_a_multiple_of_the_threshold():
     group = [[20.0, 20.0], [21.0, 20.0], [20.0, 21.0]]
     for gate, declared in ((1.0, 1), (2.0, 0)):
-        e = engine(seed=0, robots=3, n_hat=3, extensions=ExtensionsConfig(declare_gate=gate))
+        ext = ExtensionsConfig(declare_gate=gate, peak_declaration=False)
+        e = engine(seed=0, robots=3, n_hat=3, extensions=ext)
         assert len(territories_after(e, group, [0.5, 0.4, 0.3])) == declared  # gas, below 2 x 0.3

@@ -10,6 +10,7 @@ from planner.engine.territory import (
     expel,
     find_groups,
     free_fallback_points,
+    merge_near,
     merge_territory,
 )
 
@@ -68,6 +69,16 @@ def test_touching_squares_do_not_merge():
 def test_territory_round_trips_through_dict():
     t = Territory(((1.0, 2.0), (3.0, 4.0)), (0.5, 0.7), 4)
     assert Territory.from_dict(t.to_dict()) == t
+
+
+def test_a_bridge_between_far_sources_joins_only_the_nearer_territory():
+    a = Territory(((10.0, 10.0),), (5.0,), 1)
+    b = Territory(((21.0, 10.0),), (6.0,), 1)  # sources 11 m apart: more than 1.5 b
+    bridge = Territory(((15.6, 10.0),), (1.0,), 2)  # overlaps both, nearer to b
+    merged = merge_near([a, b], bridge, 6.0, reach=9.0)
+    assert sorted(t.source for t in merged) == [(10.0, 10.0), (21.0, 10.0)]
+    assert next(t for t in merged if t.source == (21.0, 10.0)).squares == ((21.0, 10.0), (15.6, 10.0))
+    assert len(merge_near([a, b], bridge, 6.0, reach=12.0)) == 1  # near enough: (10) as in the paper
 
 
 centres_strategy = st.lists(st.tuples(st.floats(0, 50), st.floats(0, 50)), min_size=1, max_size=12).map(

@@ -75,20 +75,16 @@ class ExtensionsConfig:
     declare_gate: Annotated[float, Ge(1)] = 1.0
     """A group declares only where its best reading is at least this multiple of ``gas_threshold``
     (1: the gas gate as it is)."""
-    bridge_reach: Annotated[float, Gt(0)] | None = None
+    bridge_reach: Annotated[float, Gt(0)] | None = 1.5
     """A new square that overlaps several territories merges (10) only those whose sources lie
     within this many territory sides b of the source of the one it is nearest to; the others stay
     apart (``territory.merge_near``), so a chain of squares on the low gas between two sources does
     not make them one declaration. None: always merge, as in the paper."""
-    source_gain: Annotated[float, Ge(1)] = 1.0
-    """With ``bridge_reach`` set: a square that joins a territory becomes its declared source only
-    if its reading is at least this multiple of the current source's (1: the highest reading, as
-    in (10)); a square on the plume's flank reads only a little more than one near the source."""
-    peak_declaration: bool = False
+    peak_declaration: bool = True
     """A group declares its square at the best nest in T0 within b/2 of its best member (the
     swarm's memory, path readings included, not only where the members stand now), and only
     once that nest is at least ``peak_age`` generations old, so the group has sampled around it."""
-    peak_age: Annotated[int, Ge(1)] = 1
+    peak_age: Annotated[int, Ge(1)] = 3
     """With ``peak_declaration``: generations the best nest must have stood unimproved."""
 
 

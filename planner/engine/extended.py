@@ -120,7 +120,7 @@ class ExtendedCSA(ImprovedCSA):
         ext, side = self.config.extensions, self.config.territory_side
         if ext.bridge_reach is None:
             return super()._merge(new)
-        return merge_near(self.territories, new, side, ext.bridge_reach * side, ext.source_gain)
+        return merge_near(self.territories, new, side, ext.bridge_reach * side)
 
     def _visit(self, points: FloatArray) -> None:
         if len(points) == 0:

@@ -5,7 +5,6 @@ Pure functions over numpy arrays; the engine in ``improved.py`` holds the state.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,19 +19,16 @@ class Territory:
     """One declared source: a union of b x b squares (10) and the best point inside them.
 
     ``squares`` are the centres of the merged squares, each a group's local best G_i,best (9);
-    ``source`` is the one of them with the highest reading, the declared source position, unless
-    ``chosen`` names another (``merge_near`` with a gain).
+    ``source`` is the one of them with the highest reading, the declared source position.
     """
 
     squares: tuple[tuple[float, float], ...]
     readings: tuple[float, ...]
     generation: int
-    chosen: int | None = None
-    """Index of the square declared the source; None: the one with the highest reading (10)."""
 
     @property
     def best_square(self) -> int:
-        return int(np.argmax(self.readings)) if self.chosen is None else self.chosen
+        return int(np.argmax(self.readings))
 
     @property
     def source(self) -> tuple[float, float]:
@@ -43,13 +39,12 @@ class Territory:
         return self.readings[self.best_square]
 
     def to_dict(self) -> dict:
-        data = {
+        return {
             "squares": [list(s) for s in self.squares],
             "readings": list(self.readings),
             "generation": self.generation,
             "source": list(self.source),
         }
-        return data if self.chosen is None else data | {"chosen": self.chosen}
 
     @classmethod
     def from_dict(cls, data: dict) -> Territory:
@@ -57,7 +52,6 @@ class Territory:
             squares=tuple((float(x), float(y)) for x, y in data["squares"]),
             readings=tuple(float(r) for r in data["readings"]),
             generation=int(data["generation"]),
-            chosen=None if data.get("chosen") is None else int(data["chosen"]),
         )
 
 
@@ -157,9 +151,7 @@ class AreaExhausted(RuntimeError):
     """No free area is left outside the territories: the search has nowhere to go."""
 
 
-def merge_near(
-    territories: list[Territory], new: Territory, side: float, reach: float, gain: float = 1.0
-) -> list[Territory]:
+def merge_near(territories: list[Territory], new: Territory, side: float, reach: float) -> list[Territory]:
     """Equation (10), except that ``new`` never bridges two territories whose sources are far apart.
 
     ``new`` joins the territory it overlaps nearest (Chebyshev distance between squares) and,
@@ -168,11 +160,6 @@ def merge_near(
     lies within about one square side of its source (the gas threshold is set so), while two
     sources a few sides apart are often joined by a chain of squares just above the threshold,
     which (10) would merge into one declaration.
-
-    The merged territory's source stays the best of the joined ones unless ``new``'s reading is
-    at least ``gain`` times its reading: on a plume's flank a square a side away from the source
-    can read a little more than one next to it, while a square that really climbed toward the
-    source reads several times more (the steady plume grows like 1 / distance near its source).
     """
     new_squares = np.asarray(new.squares)
     overlapping = [t for t in territories if squares_overlap(np.asarray(t.squares), new_squares, side)]
@@ -181,12 +168,7 @@ def merge_near(
     gap = [float(chebyshev_distance(np.asarray(t.squares), new_squares).min()) for t in overlapping]
     anchor = np.asarray(overlapping[int(np.argmin(gap))].source)
     joined = [t for t in overlapping if float(np.hypot(*(np.asarray(t.source) - anchor))) <= reach]
-    merged = _merged(territories, joined, new)
-    incumbent = max(joined, key=lambda t: t.source_reading)
-    if max(new.readings) >= gain * incumbent.source_reading:
-        return merged
-    chosen = merged[-1].squares.index(incumbent.source)
-    return [*merged[:-1], dataclasses.replace(merged[-1], chosen=chosen)]
+    return _merged(territories, joined, new)
 
 
 def _merged(territories: list[Territory], joined: list[Territory], new: Territory) -> list[Territory]:
