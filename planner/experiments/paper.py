@@ -83,14 +83,25 @@ def variant_extensions(changes: dict[str, object]) -> ExtensionsConfig:
 VARIANTS: dict[str, tuple[str, ExtensionsConfig]] = {
     "paper + flight cap": (
         "improved",
-        variant_extensions(dict(local_best=False, coverage=False, path_readings=False, min_group=1)),
+        variant_extensions(
+            dict(
+                local_best=False,
+                coverage=False,
+                path_readings=False,
+                min_group=1,
+                peak_declaration=False,
+                bridge_reach=None,
+            )
+        ),
     ),
     "improved, no flight cap": ("improved", variant_extensions(dict(flight_cap=None))),
     "improved, global best": ("improved", variant_extensions(dict(local_best=False))),
     "improved, no coverage": ("improved", variant_extensions(dict(coverage=False))),
     "improved + path readings": ("improved", variant_extensions(dict(path_readings=True))),
     "improved, groups of N-hat": ("improved", variant_extensions(dict(min_group=1))),
-    "improved + peak declaration": ("improved", variant_extensions(dict(peak_declaration=True))),
+    "improved, declaring at once": ("improved", variant_extensions(dict(peak_declaration=False))),
+    "improved, peak age 1": ("improved", variant_extensions(dict(peak_age=1))),
+    "improved, paper merging": ("improved", variant_extensions(dict(bridge_reach=None))),
     "improved + gas gate 2x": ("improved", variant_extensions(dict(declare_gate=2.0))),
 }
 """Ablations of the default engine for benchmarks/beyond_paper.py: each label is an engine name
