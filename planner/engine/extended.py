@@ -5,8 +5,10 @@ The paper charges a generation its slowest flight (t_total = sum_g max_i D_i,g /
 its search sends every robot to one global best (7) and expelled robots on long Lévy flights,
 so almost every generation costs a long flight and the sources are found one after another.
 Here each robot works the best gas nest near itself, robots with nothing near sweep the cells
-no one has sampled, and no flight is longer than ``flight_cap``. Declaration (9), merging (10)
-and T0 (8) are the paper's. With every extension off this is exactly ``improved-paper``.
+no one has sampled, and no flight is longer than ``flight_cap``. A group declares (9) at a best
+nest that has stood ``peak_age`` generations, and a square merges (10) only territories whose
+sources are near (``bridge_reach``); T0 (8) is the paper's. With every extension off this is
+exactly ``improved-paper``.
 """
 
 from __future__ import annotations
