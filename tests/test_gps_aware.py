@@ -39,7 +39,9 @@ def test_confirmations_extend_the_longest_run_nearby():
 
 
 def engine(error_m, seed=0):
-    ext = ExtensionsConfig(position_error_m=error_m)
+    """The default engine but declaring from the robots' current readings (no peak age), so the
+    steps below are the GPS-aware declaration's alone."""
+    ext = ExtensionsConfig(position_error_m=error_m, peak_declaration=False)
     config = SearchConfig(gas_threshold=0.3, n_hat=3, territory_side=6.0, discovery_rate=0.0, extensions=ext)
     return make_engine(config, AREA, AREA, list(range(1, 6)), np.random.default_rng(seed))
 

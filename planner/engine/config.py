@@ -75,10 +75,17 @@ class ExtensionsConfig:
     declare_gate: Annotated[float, Ge(1)] = 1.0
     """A group declares only where its best reading is at least this multiple of ``gas_threshold``
     (1: the gas gate as it is)."""
-    peak_declaration: bool = False
+    bridge_reach: Annotated[float, Gt(0)] | None = 1.5
+    """A new square that overlaps several territories merges (10) only those whose sources lie
+    within this many territory sides b of the source of the one it is nearest to; the others stay
+    apart (``territory.merge_near``), so a chain of squares on the low gas between two sources does
+    not make them one declaration. None: always merge, as in the paper."""
+    peak_declaration: bool = True
     """A group declares its square at the best nest in T0 within b/2 of its best member (the
     swarm's memory, path readings included, not only where the members stand now), and only
-    once that nest is at least a generation old, so the group has sampled around it."""
+    once that nest is at least ``peak_age`` generations old, so the group has sampled around it."""
+    peak_age: Annotated[int, Ge(1)] = 3
+    """With ``peak_declaration``: generations the best nest must have stood unimproved."""
     position_error_m: Annotated[float, Ge(0), Le(100)] = 0.0
     """How far the reported positions may be off: the GNSS receiver's horizontal error, standard
     deviation per axis, metres. A mission sets it from ``[flight] gps_error_m`` (never from the

@@ -5,8 +5,10 @@ The paper charges a generation its slowest flight (t_total = sum_g max_i D_i,g /
 its search sends every robot to one global best (7) and expelled robots on long Lévy flights,
 so almost every generation costs a long flight and the sources are found one after another.
 Here each robot works the best gas nest near itself, robots with nothing near sweep the cells
-no one has sampled, and no flight is longer than ``flight_cap``. Declaration (9), merging (10)
-and T0 (8) are the paper's. With every extension off this is exactly ``improved-paper``.
+no one has sampled, and no flight is longer than ``flight_cap``. A group declares (9) at a best
+nest that has stood ``peak_age`` generations, and a square merges (10) only territories whose
+sources are near (``bridge_reach``); T0 (8) is the paper's. With every extension off this is
+exactly ``improved-paper``.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ from scipy.optimize import linear_sum_assignment
 from planner.engine.geometry import FloatArray
 from planner.engine.improved import ImprovedCSA
 from planner.engine.levy import cap_length, levy_steps
-from planner.engine.territory import AreaExhausted, free_fallback_points
+from planner.engine.territory import AreaExhausted, Territory, free_fallback_points, merge_near
 from planner.engine.uncertain import confirmations, weighted_peak
 
 
@@ -151,9 +153,15 @@ class ExtendedCSA(ImprovedCSA):
         near = offset <= self.config.territory_side / 2
         fitness = np.where(near, fitness, -np.inf)
         k = int(np.argmax(fitness))
-        if fitness[k] < gate or self.nest_generation[k] >= self.generation:
+        if fitness[k] < gate or self.nest_generation[k] > self.generation - self.config.extensions.peak_age:
             return None
         return self.nest_positions[k], float(fitness[k])
+
+    def _merge(self, new: Territory) -> list[Territory]:
+        ext, side = self.config.extensions, self.config.territory_side
+        if ext.bridge_reach is None:
+            return super()._merge(new)
+        return merge_near(self.territories, new, side, ext.bridge_reach * side)
 
     def _visit(self, points: FloatArray) -> None:
         if len(points) == 0:
