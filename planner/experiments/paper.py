@@ -209,6 +209,11 @@ SOURCE_ROWS = ("sources-1-2", "sources-1-4", "sources-1-6", "sources-1-7")
 CUCKOO_ROWS = tuple(f"cuckoos-{n}" for n in CUCKOOS)
 
 
+def _share(lowest: float) -> str:
+    """ "all" or "at least 97%": the lowest success rate over the scenarios."""
+    return "all" if lowest >= 1 else f"at least {lowest:.0%}"
+
+
 def _cpu_sentence(facts: dict[str, object], jobs: int) -> str:
     """The CPU time of all processes, the figure a loaded machine does not inflate."""
     cpu = facts.get("cpu_s")
@@ -729,7 +734,7 @@ The whole run, {len(repro.cells)} cells of {repro.trials} trials and every figur
         f"  {imp_x[0]:.0f}-{imp_x[1]:.0f}x the oracle's time: every generation costs the longest Lévy",
         "  flight of the whole swarm, and robots keep being sent to the current best from wherever",
         "  they are.",
-        f"- **The default improved CSA (`improved`, beyond the paper) meets it in** at least {lo_n:.0%}",
+        f"- **The default improved CSA (`improved`, beyond the paper) meets it in** {_share(lo_n)}",
         f"  of the trials of every scenario at {new_x[0]:.1f}-{new_x[1]:.1f}x the oracle's time",
         "  (sources 1-4:"
         f"  {_h(n4)} against {_h(p4)} for `improved-paper`); see [Beyond the paper](#beyond-the-paper).",
