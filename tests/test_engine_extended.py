@@ -21,6 +21,7 @@ from planner.engine import (
 )
 from planner.engine.extended import cap_flights, neighbourhood_radius
 from planner.experiments.montecarlo import build_trial, run_trial, with_algorithm
+from planner.experiments.paper import VARIANTS
 from planner.fleets.path import straight_path_samples
 from planner.loop import run_mission
 from planner.mission import load_mission
@@ -31,15 +32,8 @@ from planner.world.sensor import SensorModel
 MISSIONS = Path(__file__).resolve().parent.parent / "missions"
 AREA = Rect(0, 50, 0, 50)
 PAPER = dict(gas_threshold=0.3, n_hat=5, territory_side=6.0)
-OFF = ExtensionsConfig(
-    flight_cap=None,
-    local_best=False,
-    coverage=False,
-    path_readings=False,
-    min_group=1,
-    peak_declaration=False,
-    bridge_reach=None,
-)
+OFF = dataclasses.replace(VARIANTS["paper + flight cap"][1], flight_cap=None)
+"""Every extension off: the paper's search in the extended engine (the variant without its cap)."""
 PLUME = Plume(
     (Source(10, 10, 12.0), Source(23, 45, 7.0), Source(45, 10, 6.0), Source(40, 45, 7.0)), PlumeModel()
 )

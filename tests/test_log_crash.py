@@ -150,28 +150,10 @@ def test_a_sigkilled_planner_leaves_a_complete_log_written_by_its_writer_process
     assert data["complete"] and data["stopped_by"] is None and data["verify"]["ok"]
 
 
-def test_ctrl_c_finishes_the_log_with_its_summary(tmp_path):
+def test_ctrl_c_finishes_the_log_with_its_summary(tmp_path, signal_mid_run):
     log_path = tmp_path / "interrupted.mcap"
-    child = subprocess.Popen(
-        [sys.executable, "-m", "planner.cli", "run", str(SITE), "--seed", "4", "--log", str(log_path)],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE,
-        text=True,
-        cwd=ROOT,
-    )
-    try:
-        assert child.stderr is not None
-        for line in child.stderr:
-            if line.startswith("generation 10,"):
-                break
-        else:
-            pytest.fail("the mission never reached generation 10")
-        child.send_signal(signal.SIGINT)
-        _, rest = child.communicate(timeout=120)
-    finally:
-        child.kill()
-        child.wait(timeout=30)
-    assert child.returncode == 130, rest
+    status, rest = signal_mid_run([SITE, "--seed", "4", "--log", log_path], signal.SIGINT)
+    assert status == 130, rest
     log = read_log(log_path)
     assert not log.truncated and log.indexed, log.problem
     assert log.result is not None and log.result["stopped_by"] == "interrupted"
