@@ -329,3 +329,10 @@ def test_only_an_engine_that_reads_along_the_way_asks_for_path_readings() -> Non
     assert engine("improved", extensions=ExtensionsConfig(path_readings=True)).ask().wants_path_readings
     for name in ("classical", "improved-paper", "gso", "improved"):  # the default does not read on the way
         assert not engine(name).ask().wants_path_readings
+
+
+def test_a_position_far_outside_covers_the_nearest_edge_cell_and_one_not_finite_none() -> None:
+    e = engine(robots=3)
+    t = e.ask()
+    e.tell(t.robot_ids, [[1e300, 1e300], [np.nan, np.nan], [-np.inf, 5.0]], [0.0, 0.0, 0.0])
+    assert e.visited.sum() == 1 and e.visited[-1, -1]

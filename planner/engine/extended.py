@@ -164,11 +164,16 @@ class ExtendedCSA(ImprovedCSA):
         return merge_near(self.territories, new, side, ext.bridge_reach * side)
 
     def _visit(self, points: FloatArray) -> None:
+        """Mark the coverage cells of ``points``, clamped to the grid before the integer cast (a
+        position far outside the area marks the nearest edge cell, not whatever cell an overflowing
+        cast lands on); a position that is not finite marks nothing."""
+        points = points[np.isfinite(points).all(axis=1)]
         if len(points) == 0:
             return
-        cells = np.floor((points - self.area.lower) / self._cell).astype(int)
-        iy = np.clip(cells[:, 1], 0, self._shape[0] - 1)
-        ix = np.clip(cells[:, 0], 0, self._shape[1] - 1)
+        rows, cols = self._shape
+        scaled = np.floor((points - self.area.lower) / self._cell)
+        ix = np.clip(scaled[:, 0], 0, cols - 1).astype(int)
+        iy = np.clip(scaled[:, 1], 0, rows - 1).astype(int)
         self.visited[iy, ix] = True
 
     # -- where the robots fly ------------------------------------------------------------------
