@@ -1,6 +1,6 @@
 """A closed-loop mission against sitl_mock vehicles (real MAVLink over UDP on 127.0.0.1) with the
-MOX sensor and GPS error on: it completes, and the ground station hands the engine the gas samples
-of every flight with the positions the vehicles reported."""
+MOX sensor and GPS error on, in the steady plume and in the puff plume: it completes, and the ground
+station hands the engine the gas samples of every flight with the positions the vehicles reported."""
 
 from __future__ import annotations
 
@@ -8,20 +8,28 @@ import dataclasses
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from planner.mission import load_mission
 from planner.world.navigation import NavigationModel
+from planner.world.puff import PuffField, PuffModel
 from planner.world.sensor import SensorModel
 
 SITE = Path(__file__).resolve().parent / "data" / "gs-two-sources.toml"
 
 
+@pytest.mark.parametrize("plume", ["gdm", "puff"])
 def test_a_mission_with_the_mox_sensor_and_gps_error_completes_and_reports_path_samples(
-    fly_with_mocks,
+    fly_with_mocks, plume: str
 ) -> None:
     base = load_mission(SITE)
+    assert base.simulation is not None
+    field = base.simulation.plume
+    if plume == "puff":  # the site's wind and diffusion, in puffs meandering in a turbulent wind
+        field = PuffModel(wind_speed=field.wind_speed, diffusion=field.diffusion, turbulence_intensity=0.5)
     sim = dataclasses.replace(
         base.simulation,
+        plume=field,
         sensor=SensorModel(kind="mox"),
         navigation=NavigationModel(gps_error_m=0.3, gps_correlation_s=60.0),
     )
@@ -30,6 +38,7 @@ def test_a_mission_with_the_mox_sensor_and_gps_error_completes_and_reports_path_
     mission = dataclasses.replace(base, simulation=sim, flight=flight, stop=stop)
     result, reports, events, mock = fly_with_mocks(mission)
     assert mock.vehicles[1].autopilot.copter.config.gps_noise_m == 0.3  # the mission's navigation
+    assert isinstance(mock.plume, PuffField) == (plume == "puff")  # and its plume
     data = result.to_dict(mission)
     assert data["stopped_by"] != "error", events[-10:]
     assert data["vehicles_lost"] == [] and data["generations"] >= 2
