@@ -1,12 +1,11 @@
 """Real vehicles over MAVLink: ArduCopter 4.x in GUIDED mode, one link each.
 
-Nothing here relies on a behaviour only sitl_mock has: streams are requested (ArduCopter streams
-nothing until asked), arming is retried while the autopilot refuses, takeoff follows arming at
-once (ArduCopter disarms 10 s after arming on the ground), and a position target counts as
-received only when the vehicle's POSITION_TARGET_GLOBAL_INT stream shows it.
-
-Durations are simulated seconds, read from each vehicle's own time_boot_ms; the ratio of that
-clock to the wall clock is estimated as messages arrive, so timeouts scale with a mock's speed-up.
+One clock: every duration is measured on the vehicles' own reported time (``time_boot_ms``):
+a leg's resends, arrival, dwell and samples on that vehicle's clock (``leg.py``), silence and the
+overall budgets on the fleet clock made of all of them (``planner/mavlink/clock.py``). Wall-clock
+caps remain only as generous last resorts, and an event line says when one fired. The pieces:
+bring-up (``bringup.py``), one generation's legs (``leg.py``), who is in the search
+(``watchdog.py``) and going home (``homing.py``); this module holds the links and the pump.
 """
 
 from __future__ import annotations
@@ -20,9 +19,14 @@ import numpy as np
 
 from planner.engine.cuckoo import Targets
 from planner.engine.geometry import Rect
+from planner.fleets import bringup, homing
 from planner.fleets.base import FlightReport, PathSamples
+from planner.fleets.errors import FleetError, MostVehiclesLost
+from planner.fleets.leg import CLOCK_STALL_MARGIN_S, Leg, Step, longest_leg_s
 from planner.fleets.nest import nest_reading, settled_for
+from planner.fleets.watchdog import Watchdog
 from planner.mavlink import protocol
+from planner.mavlink.clock import FleetClock
 from planner.mavlink.link import Link, wait_readable
 from planner.mavlink.signing import SigningKey
 from planner.mavlink.vehicle import VehicleTracker
@@ -30,55 +34,21 @@ from planner.mission.geo import GeoPoint, to_local
 from planner.mission.schema import Flight, GroundStation, VehicleLink
 from planner.safety import Fence, encode_inside, make_safe
 
-CONFIRM_TOLERANCE_M = 0.3
-RESEND_S = 1.0
-"""Re-send an unconfirmed target or an unanswered command after this many simulated seconds."""
-ARM_RETRY_S = 2.0
+__all__ = ["FleetError", "MavlinkFleet", "MostVehiclesLost"]
+
 POLL_WALL_S = 0.02
-STREAM_STALE_S = 5.0
-"""A stream the ground station asked for and has not heard for this long (simulated s) is asked for
-again: a lost SET_MESSAGE_INTERVAL would otherwise leave a vehicle without target confirmations."""
 MOST_LOST = 0.5
 """Losing the link to more than this fraction of the vehicles at once ends the mission (all home)."""
-RETIRING_MODES = (protocol.RTL, protocol.LAND)
-"""Modes a vehicle takes by itself (battery or radio failsafe, a pilot) that take it out of the search."""
-
+WALL_CAP_FACTOR = 3.0
+"""A wait of S seconds on the fleet clock gives up after 3 S + 30 s of wall time at the latest:
+only a fleet running at under a third of real time, or one whose clock stands still, meets it."""
 
 _ACCEPTABLE = (protocol.mav.MAV_RESULT_ACCEPTED, protocol.mav.MAV_RESULT_IN_PROGRESS)
-
-
-def _mode_name(custom_mode: int | None) -> str:
-    return {protocol.RTL: "RTL", protocol.LAND: "LAND", protocol.GUIDED: "GUIDED"}.get(
-        custom_mode or 0, f"mode {custom_mode}"
-    )
 
 
 def _enum_name(enum: str, value: int) -> str:
     entry = protocol.mav.enums.get(enum, {}).get(value)
     return entry.name if entry is not None else f"{enum} {value}"
-
-
-class FleetError(RuntimeError):
-    """The fleet cannot start the mission (a vehicle never answered, never armed, ...)."""
-
-
-class MostVehiclesLost(FleetError):
-    """The ground station lost the link to most vehicles: the mission ends, the reachable go home."""
-
-
-@dataclass
-class _Flight:
-    """One vehicle's progress through one generation."""
-
-    goal: tuple[float, float, float]
-    goal_local: tuple[float, float]
-    start_s: float
-    start_local: tuple[float, float]
-    sent_s: float
-    confirmed: bool = False
-    arrived_s: float | None = None
-    done_s: float | None = None
-    timed_out: bool = False
 
 
 @dataclass
@@ -122,6 +92,8 @@ class MavlinkFleet:
             if link.peer is not None:
                 link.peer.sysid = sysid
         self.trackers = {s: VehicleTracker(s, flight.gas_message, flight.max_gas_reading) for s in self.links}
+        self.clock = FleetClock(list(self.links))
+        self.watchdog = Watchdog(self.trackers, self.clock, self.send, self.events, ground_station)
         self.layer = {s: k % flight.layers for k, s in enumerate(self.links)}
         self.altitude = {s: flight.layer_altitude(k) for k, s in enumerate(self.links)}
         unbounded = Rect(-math.inf, math.inf, -math.inf, math.inf)
@@ -133,27 +105,33 @@ class MavlinkFleet:
                 "targets_confirmed",
                 "targets_unconfirmed",
                 "targets_abandoned",
+                "legs_left_out",
+                "legs_short_of_samples",
+                "timesync_answered",
+                "wall_caps_fired",
             ),
             0,
         )
-        self.counts.update(fence_adjusted=0, separation_moved=0, streams_requested=0)
-        self.lost: set[int] = set()
-        self.retired: set[int] = set()
-        """Vehicles sent home for a low battery or gone into RTL/LAND by themselves: out for good."""
-        self._sent_home: dict[int, float] = {}
-        """Vehicles we sent home for a low battery, and when the RTL was last sent (simulated s)."""
-        self._homing_all = False
-        self._streams_asked: dict[int, float] | None = None
-        """When each vehicle's streams were last asked for again; None until connected."""
-        self.ever_lost: set[int] = set()
-        self._rejoined: set[int] = set()
+        self.counts.update(fence_adjusted=0, separation_moved=0)
+        self.left_out: dict[int, int] = {}
+        """Generations each vehicle was heard in but came back from without a reading."""
         self._refusals: dict[int, list[protocol.Message]] = {}
         self._last_gcs_heartbeat = -math.inf
-        self._rate_anchor: dict[int, tuple[float, float]] = {}
-        self.rate = 1.0
-        """Estimated simulated seconds per wall second."""
 
     # -- plumbing ------------------------------------------------------------------------------
+
+    @property
+    def lost(self) -> set[int]:
+        return self.watchdog.lost
+
+    @property
+    def ever_lost(self) -> set[int]:
+        return self.watchdog.ever_lost
+
+    @property
+    def retired(self) -> set[int]:
+        """Vehicles sent home for a low battery or gone into RTL/LAND by themselves: out for good."""
+        return self.watchdog.retired
 
     @property
     def active(self) -> list[int]:
@@ -163,6 +141,10 @@ class MavlinkFleet:
     def reachable(self) -> list[int]:
         """Vehicles still heard, in the search or on their way home."""
         return [s for s in self.links if s not in self.lost]
+
+    def achieved_speedup(self) -> float | None:
+        """The vehicles' seconds per wall second over the mission so far (about 1 for real ones)."""
+        return self.clock.achieved_speedup(self.links)
 
     def counters(self) -> dict[str, int]:
         """What was ignored, rejected or adjusted at the ground station, for the summary and the log."""
@@ -175,16 +157,18 @@ class MavlinkFleet:
             "other_address": sum(link.peer.rejected for link in links if link.peer is not None),
             "truncated_frames": sum(link.peer.truncated for link in links if link.peer is not None),
             "rejected_gas_readings": sum(t.rejected_gas for t in trackers),
+            "streams_requested": self.watchdog.streams_requested,
             **self.counts,
         }
 
-    def _send(self, sysid: int, msg: protocol.Message) -> None:
+    def send(self, sysid: int, msg: protocol.Message) -> None:
         self.links[sysid].send(msg)
 
     def pump(self, timeout: float = POLL_WALL_S) -> None:
-        """Read every link once (waiting up to ``timeout``), heartbeat, and detect lost vehicles."""
+        """Read every link once (waiting up to ``timeout``), heartbeat, and check every vehicle."""
         wait_readable(self.links.values(), timeout)
         wall = time.monotonic()
+        heartbeats: set[int] = set()
         for sysid, link in self.links.items():
             tracker = self.trackers[sysid]
             # A refusal is reported one poll later, with the reason the autopilot sent by then:
@@ -192,14 +176,18 @@ class MavlinkFleet:
             for msg in self._refusals.pop(sysid, []):
                 self.events(
                     f"vehicle {sysid}: refused {_enum_name('MAV_CMD', msg.command)} "
-                    f"({_enum_name('MAV_RESULT', msg.result)}): {self._last_text(sysid)}"
+                    f"({_enum_name('MAV_RESULT', msg.result)}): {self.last_text(sysid)}"
                 )
             for msg in link.receive():
                 tracker.handle(msg, wall)
                 if msg.get_srcSystem() != sysid:
                     continue
                 kind = msg.get_type()
-                if kind == "STATUSTEXT":
+                if kind == "HEARTBEAT" and tracker.last_heartbeat_wall == wall:
+                    heartbeats.add(sysid)
+                elif kind == "TIMESYNC":
+                    self._answer_timesync(sysid, msg)
+                elif kind == "STATUSTEXT":
                     self.events(f"vehicle {sysid}: {tracker.status_texts[-1]}")
                 elif (
                     kind == "COMMAND_ACK"
@@ -208,120 +196,47 @@ class MavlinkFleet:
                 ):  # a takeoff behind a refused arm says nothing new
                     self._refusals.setdefault(sysid, []).append(msg)
             if tracker.time_s is not None:
-                self._update_rate(sysid, wall, tracker.time_s)
+                self.clock.report(sysid, tracker.time_s, wall)
         if wall - self._last_gcs_heartbeat >= 1.0:
             self._last_gcs_heartbeat = wall
             for link in self.links.values():
                 link.send(protocol.heartbeat())
-        self._check_lost(wall)
-        self._check_retiring()
-        self._keep_streams(wall)
+        self.watchdog.check(heartbeats, wall)
 
-    def _keep_streams(self, wall: float) -> None:
-        """Ask again for the streams of a vehicle that is heard but stopped sending one of them."""
-        if self._streams_asked is None:
-            return
-        for sysid in self.reachable:
-            t = self.trackers[sysid]
-            if t.last_heard_wall is None or wall - t.last_heard_wall > 1.0:
-                continue  # silent altogether: a link problem, not a stream one
-            stale = max(STREAM_STALE_S / self.rate, 5.0 * (t.heartbeat_gap_wall or 0.0), 0.5)
-            wanted = ["GLOBAL_POSITION_INT", "SYS_STATUS"]
-            if t.guided and t.armed:
-                wanted.append("POSITION_TARGET_GLOBAL_INT")
-            since = self._streams_asked.setdefault(sysid, wall)
-            if wall - since > stale and any(wall - t.heard_wall.get(k, since) > stale for k in wanted):
-                self._streams_asked[sysid] = wall
-                self.counts["streams_requested"] += 1
-                for msg in protocol.request_streams(sysid):
-                    self._send(sysid, msg)
+    def _answer_timesync(self, sysid: int, msg: protocol.Message) -> None:
+        """Answer a vehicle's TIMESYNC request as MAVLink's time-synchronisation protocol asks
+        (ArduPilot estimates its link's lag from the answers; sitl_mock paces its speed-up by them)."""
+        if msg.tc1 == 0:
+            self.counts["timesync_answered"] += 1
+            self.send(sysid, protocol.timesync_answer(msg.ts1, time.monotonic_ns()))
 
-    def _check_retiring(self) -> None:
-        """Low battery: send it home; RTL/LAND taken by itself: let it go. Either leaves the search."""
-        for sysid, sent in self._sent_home.items():  # until the vehicle shows RTL (links lose packets)
-            t = self.trackers[sysid]
-            if t.armed and t.custom_mode != protocol.RTL and self.sim_now(sysid) - sent >= RESEND_S:
-                self._sent_home[sysid] = self.sim_now(sysid)
-                self._send(sysid, protocol.set_mode(sysid, protocol.RTL))
-        if self._homing_all:
-            return
-        for sysid in self.active:
-            t = self.trackers[sysid]
-            if not t.armed:
-                continue
-            low = t.battery_remaining is not None and t.battery_remaining <= self.gs.low_battery_percent
-            if low:
-                self.retired.add(sysid)
-                level = t.battery_remaining
-                self.events(f"vehicle {sysid}: battery at {level}%, sent home (RTL), left the search")
-                self._sent_home[sysid] = self.sim_now(sysid)
-                self._send(sysid, protocol.set_mode(sysid, protocol.RTL))
-            elif t.custom_mode in RETIRING_MODES:
-                self.retired.add(sysid)
-                mode = _mode_name(t.custom_mode)
-                self.events(f"vehicle {sysid}: switched to {mode} by itself, left the search")
+    def wait(
+        self, done: Callable[[], bool], budget_s: float, each: Callable[[], None] | None = None
+    ) -> str | None:
+        """Pump until ``done()``; None when it held, else which cap fired and where the clocks were.
 
-    def _update_rate(self, sysid: int, wall: float, sim: float) -> None:
-        anchor = self._rate_anchor.setdefault(sysid, (wall, sim))
-        if wall - anchor[0] > 0.5 and sim > anchor[1]:
-            rates = [
-                (self.trackers[s].time_s - a[1]) / max(self.trackers[s].last_heard_wall - a[0], 1e-9)
-                for s, a in self._rate_anchor.items()
-                if self.trackers[s].last_heard_wall and self.trackers[s].last_heard_wall - a[0] > 0.5
-            ]
-            if rates:
-                self.rate = max(0.1, float(np.median(rates)))
-
-    def sim_now(self, sysid: int) -> float:
-        """The vehicle's clock now, extrapolated from its last message at the estimated rate."""
-        t = self.trackers[sysid]
-        if t.time_s is None or t.last_heard_wall is None:
-            return 0.0
-        return t.time_s + self.rate * (time.monotonic() - t.last_heard_wall)
-
-    def _check_lost(self, wall: float) -> None:
-        for sysid, tracker in self.trackers.items():
-            heard = tracker.last_heartbeat_wall
-            # The timeout is in the vehicle's seconds; never less than three of its heartbeat
-            # intervals, which a sped-up simulator may stretch beyond one simulated second.
-            # A floor of one wall second absorbs scheduling jitter on a loaded machine.
-            allowed = max(
-                self.gs.heartbeat_timeout_s / self.rate, 3.0 * (tracker.heartbeat_gap_wall or 0.0), 1.0
-            )
-            silent = heard is not None and wall - heard > allowed
-            if silent and sysid not in self.lost:
-                self.lost.add(sysid)
-                self.ever_lost.add(sysid)
-                self.events(f"vehicle {sysid}: lost (no heartbeat for {self.gs.heartbeat_timeout_s:g} s)")
-            elif not silent and sysid in self.lost and heard is not None:
-                self.lost.discard(sysid)
-                if sysid in self.retired:  # sent home: it stays out of the search
-                    self.events(f"vehicle {sysid}: heard again, on its way home")
-                    continue
-                self._rejoined.add(sysid)
-                self.events(f"vehicle {sysid}: heard again, back in the search")
-
-    def _wall_cap(self, sim_seconds: float) -> float:
-        return time.monotonic() + 2.0 * sim_seconds / self.rate + 5.0
-
-    def _wait(
-        self, done: Callable[[], bool], sim_seconds: float, each: Callable[[], None] | None = None
-    ) -> bool:
-        """Pump until ``done()``; gives up after ``sim_seconds`` of the vehicles' clock (or the wall cap)."""
-        cap = self._wall_cap(sim_seconds)
-        start = self.fleet_clock()
+        ``budget_s`` is on the fleet clock; the wall-clock cap (WALL_CAP_FACTOR) is the last resort."""
+        start, start_wall = self.clock.mark(), time.monotonic()
+        cap_wall = WALL_CAP_FACTOR * budget_s + 30.0
         while not done():
-            if time.monotonic() > cap or self.fleet_clock() - start > sim_seconds:
-                return False
+            elapsed = self.clock.since(start, self.reachable)
+            if elapsed > budget_s:
+                return f"the fleet clock moved {elapsed:.1f} s"
+            if time.monotonic() - start_wall > cap_wall:
+                self.counts["wall_caps_fired"] += 1
+                clocks = ", ".join(
+                    f"{s}: {self.trackers[s].time_s or 0.0:.1f} s" for s in self.reachable[:10]
+                )
+                return (
+                    f"wall-clock cap of {cap_wall:g} s fired with the fleet clock {elapsed:.1f} s on "
+                    f"(vehicles' clocks {clocks})"
+                )
             self.pump()
             if each is not None:
                 each()
-        return True
+        return None
 
-    def fleet_clock(self) -> float:
-        return max((self.sim_now(s) for s in self.reachable), default=0.0)
-
-    def _last_text(self, sysid: int) -> str:
+    def last_text(self, sysid: int) -> str:
         texts = self.trackers[sysid].status_texts
         return texts[-1] if texts else "no reason given"
 
@@ -333,162 +248,87 @@ class MavlinkFleet:
     # -- bringing the vehicles up ----------------------------------------------------------------
 
     def connect(self) -> None:
-        """Wait for every vehicle's heartbeat and first position; ask for the streams we need."""
-        deadline = time.monotonic() + self.gs.connect_timeout_s
-        requested: dict[int, float] = {}
-        asked: dict[int, int] = {}
-        while True:
-            self.pump()
-            wall = time.monotonic()
-            for sysid, t in self.trackers.items():
-                waiting = t.last_heartbeat_wall is not None and not t.has_position
-                if waiting and wall - requested.get(sysid, -math.inf) > 1.0:
-                    requested[sysid] = wall
-                    asked[sysid] = asked.get(sysid, 0) + 1
-                    for msg in protocol.request_streams(sysid, fallback=asked[sysid] > 2):
-                        self._send(sysid, msg)
-            missing = [s for s, t in self.trackers.items() if not t.has_position]
-            if not missing:
-                self._streams_asked = {}
-                return
-            if wall > deadline:
-                silent = [s for s in missing if self.trackers[s].last_heartbeat_wall is None]
-                which = silent or missing
-                what = "sent no heartbeat" if silent else "sent no position"
-                links = ", ".join(f"{s} ({self.links[s].connection})" for s in which[:5])
-                refused = sum(self.links[s].rejected for s in which)
-                hint = f"; {refused} of their frames refused by signing: the same key?" if refused else ""
-                raise FleetError(f"vehicle(s) {links} {what} within {self.gs.connect_timeout_s:g} s{hint}")
+        bringup.connect(self)
 
     def prepare(self) -> None:
-        """Speed, GUIDED, arm (retrying while refused), take off at once, climb to each layer.
-
-        Each step is driven by the autopilot's COMMAND_ACK, not by its next heartbeat. ArduCopter
-        disarms 10 s after arming on the ground, so the takeoff goes out right behind the arm
-        command, in the same burst (the autopilot handles them in order): waiting for the arm's
-        ACK first loses that race whenever the ground station runs a few seconds late.
-        """
-        for sysid in self.active:
-            self._send(sysid, protocol.change_speed(sysid, self.speed))
-        stage = dict.fromkeys(self.active, "mode")
-        last_sent: dict[int, float] = {}
-        takeoff_at: dict[int, float] = {}
-        accepted = protocol.mav.MAV_RESULT_ACCEPTED
-
-        def send(sysid: int, msg: protocol.Message, command_id: int) -> None:
-            self.trackers[sysid].acks.pop(command_id, None)
-            last_sent[sysid] = self.sim_now(sysid)
-            self._send(sysid, msg)
-
-        def step() -> None:
-            for sysid in self.active:
-                t, now = self.trackers[sysid], self.sim_now(sysid)
-                due = now - last_sent.get(sysid, -math.inf)
-                if stage[sysid] == "mode":
-                    if t.acks.get(protocol.mav.MAV_CMD_DO_SET_MODE) == accepted or t.guided:
-                        stage[sysid] = "arm"
-                    elif due >= RESEND_S:
-                        send(
-                            sysid, protocol.set_mode(sysid, protocol.GUIDED), protocol.mav.MAV_CMD_DO_SET_MODE
-                        )
-                if stage[sysid] == "arm":
-                    climbing = t.armed and (t.relative_alt or 0.0) >= 0.5  # its takeoff ACK was lost
-                    if t.acks.get(protocol.mav.MAV_CMD_NAV_TAKEOFF) == accepted or climbing:
-                        # the vehicle's own clock, not the extrapolation: a loaded mock runs late
-                        stage[sysid], takeoff_at[sysid] = "climb", t.time_s or 0.0
-                    elif due >= ARM_RETRY_S:
-                        if not t.armed:
-                            send(sysid, protocol.arm(sysid), protocol.mav.MAV_CMD_COMPONENT_ARM_DISARM)
-                        send(
-                            sysid,
-                            protocol.takeoff(sysid, self.altitude[sysid]),
-                            protocol.mav.MAV_CMD_NAV_TAKEOFF,
-                        )
-                elif stage[sysid] == "climb":
-                    if t.relative_alt is not None and t.relative_alt >= self.altitude[sysid] - 0.5:
-                        stage[sysid] = "up"
-                    elif (t.relative_alt or 0.0) < 0.5 and (t.time_s or 0.0) - takeoff_at[sysid] > 8.0:
-                        self.events(f"vehicle {sysid}: not climbing after its takeoff; arming again")
-                        stage[sysid] = "arm"
-                        last_sent.pop(sysid, None)
-
-        step()
-        budget = self.gs.arm_timeout_s + 120.0
-        if not self._wait(lambda: all(stage[s] == "up" for s in self.active), budget, step):
-            failed = [s for s in self.active if stage[s] != "up"]
-            reasons = "; ".join(f"{s} at {stage[s]}: {self._last_text(s)}" for s in failed[:5])
-            raise FleetError(f"vehicle(s) {failed[:10]} not airborne within {budget:g} s ({reasons})")
+        bringup.prepare(self)
 
     # -- one generation --------------------------------------------------------------------------
 
     def fly_to(self, targets: Targets) -> FlightReport:
+        """Send each active vehicle its target; wait until every one has its nest reading.
+
+        Each leg ends on its own vehicle's clock (``Leg``). A vehicle that is heard but came back
+        without a reading is not lost: it is reported as rejoining, so it flies the next generation."""
         self._check_most_lost()
         ids = [rid for rid in targets.robot_ids if rid in self.links and rid in self.active]
         rows = [k for k, rid in enumerate(targets.robot_ids) if rid in ids]
         positions, altitudes = self.safe_targets(ids, np.asarray(targets.positions, dtype=float)[rows])
         lat, lon = encode_inside(self.fence, self.origin, positions)
-        flights: dict[int, _Flight] = {}
+        legs: dict[int, Leg] = {}
         for k, rid in enumerate(ids):
             goal = (int(lat[k]) / 1e7, int(lon[k]) / 1e7, float(altitudes[k]))
-            now = self.sim_now(rid)
-            flights[rid] = _Flight(
-                goal, (float(positions[k, 0]), float(positions[k, 1])), now, self.local_position(rid), now
-            )
+            now = self.trackers[rid].time_s or 0.0
+            goal_local = (float(positions[k, 0]), float(positions[k, 1]))
+            legs[rid] = Leg(goal, goal_local, self.local_position(rid), now, now)
             self._send_target(rid, goal)
-        self.counts["targets_sent"] += len(flights)
-        flight = self.flight
-        longest = flight.arrival_timeout_s + flight.dwell_s + 30.0
+        self.counts["targets_sent"] += len(legs)
+
+        start = self.clock.mark()
 
         def step() -> None:
-            for rid, f in flights.items():
-                if rid in self.lost or rid in self.retired or f.done_s is not None:
+            fleet_s = self.clock.since(start, self.reachable)
+            for rid, leg in legs.items():
+                if rid in self.lost or rid in self.retired or not leg.open:
                     continue
-                t = self.trackers[rid]
-                now = t.time_s or 0.0
-                if not f.confirmed:
-                    if t.target is not None and _close(t.target, f.goal, self.origin):
-                        f.confirmed = True
-                        self.counts["targets_confirmed"] += 1
-                    elif self.sim_now(rid) - f.sent_s >= RESEND_S:
-                        f.sent_s = self.sim_now(rid)
-                        self.counts["targets_resent"] += 1
-                        self._send_target(rid, f.goal)
-                if f.arrived_s is None:
-                    here = self.local_position(rid)
-                    if f.confirmed and math.dist(here, f.goal_local) <= flight.arrival_tolerance:
-                        f.arrived_s = now
-                    elif now - f.start_s > flight.arrival_timeout_s:
-                        f.arrived_s, f.timed_out = now, True
-                        self.events(f"vehicle {rid}: no arrival within {flight.arrival_timeout_s:g} s")
-                elif (
-                    now >= f.arrived_s + flight.dwell_s
-                    and len(t.gas_since(f.arrived_s)) >= flight.samples_per_nest
-                ):
-                    f.done_s = now
+                was_confirmed = leg.confirmed
+                if leg.step(
+                    self.trackers[rid], self.local_position(rid), fleet_s, self.flight, self.origin
+                ) is (Step.RESEND):
+                    self.counts["targets_resent"] += 1
+                    self._send_target(rid, leg.goal)
+                self.counts["targets_confirmed"] += leg.confirmed and not was_confirmed
+                for note in leg.notes:
+                    self.events(f"vehicle {rid}: {note}")
+                leg.notes.clear()
 
         def finished() -> bool:
-            return all(f.done_s is not None or rid not in self.active for rid, f in flights.items())
+            return all(not leg.open or rid not in self.active for rid, leg in legs.items())
 
-        if not self._wait(finished, longest, step):
-            for rid, f in flights.items():
-                if f.done_s is None and rid in self.active:
-                    what = "no confirmed target" if not f.confirmed else "no gas readings on station"
-                    self.events(f"vehicle {rid}: left out of generation {targets.generation} ({what})")
-        unconfirmed = [rid for rid, f in flights.items() if not f.confirmed]
+        step()
+        cap = self.wait(finished, longest_leg_s(self.flight) + CLOCK_STALL_MARGIN_S + 5.0, step)
+        heard_without_reading = []
+        for rid, leg in legs.items():
+            if rid not in self.active or leg.done_s is not None:
+                continue
+            why = leg.given_up or (
+                "no confirmed target" if not leg.confirmed else "no gas reading on station"
+            )
+            what = f"{why}; {cap}" if cap is not None and leg.given_up is None else why
+            self.events(
+                f"vehicle {rid}: left out of generation {targets.generation} ({what}); flies the next"
+            )
+            heard_without_reading.append(rid)
+            self.left_out[rid] = self.left_out.get(rid, 0) + 1
+        self.counts["legs_left_out"] += len(heard_without_reading)
+        self.counts["legs_short_of_samples"] += sum(leg.short_of_samples for leg in legs.values())
+        unconfirmed = [rid for rid, leg in legs.items() if not leg.confirmed]
         self.counts["targets_unconfirmed"] += sum(rid in self.active for rid in unconfirmed)
         self.counts["targets_abandoned"] += sum(rid not in self.active for rid in unconfirmed)
         self._check_most_lost()
-        done = [rid for rid, f in flights.items() if f.done_s is not None and rid in self.active]
+        done = [rid for rid, leg in legs.items() if leg.done_s is not None and rid in self.active]
         report_pos = np.array([self.local_position(rid) for rid in done], dtype=float).reshape(-1, 2)
-        readings = np.array([self._nest(rid, flights[rid].arrived_s) for rid in done], dtype=float)
+        readings = np.array([self._nest(rid, legs[rid].arrived_s) for rid in done], dtype=float)
         distances = np.array(
-            [math.dist(flights[rid].start_local, p) for rid, p in zip(done, report_pos, strict=True)]
+            [math.dist(legs[rid].start_local, p) for rid, p in zip(done, report_pos, strict=True)]
         )
-        elapsed = max((flights[rid].done_s - flights[rid].start_s for rid in done), default=0.0)
-        rejoined = tuple(sorted(self._rejoined - self.lost - set(done)))
-        self._rejoined.clear()
-        path = self._path_samples({rid: flights[rid].start_s for rid in done})
-        return FlightReport(tuple(done), report_pos, readings, distances, float(elapsed), rejoined, path)
+        elapsed = max((legs[rid].done_s - legs[rid].start_s for rid in done), default=0.0)
+        rejoining = (self.watchdog.rejoined | set(heard_without_reading)) - self.lost - set(done)
+        self.watchdog.rejoined.clear()
+        path = self._path_samples({rid: legs[rid].start_s for rid in done})
+        return FlightReport(
+            tuple(done), report_pos, readings, distances, float(elapsed), tuple(sorted(rejoining)), path
+        )
 
     def _nest(self, rid: int, arrived_s: float) -> float:
         """The flight's nest reading from vehicle ``rid``'s gas samples since it arrived."""
@@ -531,52 +371,17 @@ class MavlinkFleet:
 
     def _send_target(self, sysid: int, goal: tuple[float, float, float]) -> None:
         time_ms = int((self.trackers[sysid].time_s or 0.0) * 1000)
-        self._send(sysid, protocol.position_target(sysid, time_ms, *goal))
+        self.send(sysid, protocol.position_target(sysid, time_ms, *goal))
 
     # -- the end ---------------------------------------------------------------------------------
 
     def close(self, land_timeout_s: float = 600.0) -> None:
         """Send every reachable vehicle home (RTL), wait until each has landed and disarmed."""
-        self._homing_all = True
         try:
-            reachable = [s for s in self.reachable if self.trackers[s].armed]
-            if reachable:
-                self.events(f"returning {len(reachable)} vehicle(s) to launch")
-                last: dict[int, float] = {}
-
-                def send_home() -> None:
-                    # every reachable vehicle, including one heard again while the others land
-                    for s in self.reachable:
-                        t, now = self.trackers[s], self.sim_now(s)
-                        if (
-                            t.armed
-                            and t.custom_mode not in RETIRING_MODES
-                            and now - last.get(s, -1e18) >= RESEND_S
-                        ):
-                            last[s] = now
-                            self._send(s, protocol.set_mode(s, protocol.RTL))
-
-                send_home()
-                if not self._wait(
-                    lambda: all(not self.trackers[s].armed for s in self.reachable), land_timeout_s, send_home
-                ):
-                    still = [s for s in self.reachable if self.trackers[s].armed]
-                    reasons = "; ".join(f"{s}: {self._last_text(s)}" for s in still[:5])
-                    self.events(f"vehicle(s) {still[:10]} not landed within {land_timeout_s:g} s ({reasons})")
+            homing.bring_home(self, land_timeout_s)
         finally:
             self._close_links()
 
     def _close_links(self) -> None:
         for link in self.links.values():
             link.close()
-
-
-def _close(
-    reported: tuple[float, float, float | None], sent: tuple[float, float, float], origin: GeoPoint
-) -> bool:
-    """Whether the vehicle's reported target is the one sent, within the confirmation tolerance."""
-    metres_per_degree = 111_320.0
-    dn = (reported[0] - sent[0]) * metres_per_degree
-    de = (reported[1] - sent[1]) * metres_per_degree * math.cos(math.radians(origin.latitude))
-    altitude_ok = reported[2] is None or abs(reported[2] - sent[2]) <= 0.5
-    return math.hypot(dn, de) <= CONFIRM_TOLERANCE_M and altitude_ok

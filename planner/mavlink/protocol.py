@@ -85,3 +85,8 @@ def position_target(target: int, time_boot_ms: int, lat: float, lon: float, alt_
         0,
         0,
     )
+
+
+def timesync_answer(ts1: int, now_ns: int) -> Message:
+    """The answer to a TIMESYNC request (tc1 = 0): our time in tc1, the request's ts1 echoed."""
+    return mav.MAVLink_timesync_message(max(1, now_ns), ts1)

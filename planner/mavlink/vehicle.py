@@ -1,7 +1,7 @@
 """What the ground station knows of one vehicle, updated from its messages (no I/O, no clock).
 
-The caller passes the wall-clock time of reception; simulated time is the vehicle's own
-``time_boot_ms``, so with a sped-up mock every duration here is in the vehicle's seconds.
+The caller passes the wall-clock time of reception; the vehicle's own time is its ``time_boot_ms``,
+so with a sped-up mock every duration here is in the vehicle's seconds.
 """
 
 from __future__ import annotations
@@ -49,8 +49,8 @@ class VehicleTracker:
     status_texts: list[str] = field(default_factory=list)
     battery_remaining: int | None = None
     """SYS_STATUS battery_remaining, percent (None until reported or when the autopilot sends -1)."""
-    heard_wall: dict[str, float] = field(default_factory=dict)
-    """Wall time each message type was last heard (how the ground station notices a stream stop)."""
+    heard_at: dict[str, float] = field(default_factory=dict)
+    """The vehicle's own time when each message type was last heard (how a stream stop is noticed)."""
     received: int = 0
     foreign: int = 0
     rejected_gas: int = 0
@@ -62,7 +62,6 @@ class VehicleTracker:
         self.received += 1
         self.last_heard_wall = wall
         kind = msg.get_type()
-        self.heard_wall[kind] = wall
         if kind == "HEARTBEAT":
             if msg.get_srcComponent() != 1 or msg.type == mav.MAV_TYPE_GCS:
                 return
@@ -92,7 +91,9 @@ class VehicleTracker:
                 if not 0.0 <= value <= self.max_gas:  # False for NaN as well
                     self.rejected_gas += 1
                     return
-                self.gas.append(GasSample(msg.time_boot_ms / 1000.0, value, self.lat, self.lon))
+                sample_s = msg.time_boot_ms / 1000.0
+                self.time_s = max(self.time_s or 0.0, sample_s)
+                self.gas.append(GasSample(sample_s, value, self.lat, self.lon))
                 del self.gas[:-1024]
         elif kind == "SYS_STATUS":
             self.battery_remaining = msg.battery_remaining if msg.battery_remaining >= 0 else None
@@ -103,6 +104,8 @@ class VehicleTracker:
             del self.status_texts[:-50]
         elif kind == "SYSTEM_TIME":
             self.time_s = max(self.time_s or 0.0, msg.time_boot_ms / 1000.0)
+        if self.time_s is not None:
+            self.heard_at[kind] = self.time_s
 
     def _relative(self, frame: int, alt: float) -> float | None:
         """ArduCopter reports its target in MAV_FRAME_GLOBAL (AMSL) whatever frame it was sent in."""

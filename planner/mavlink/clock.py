@@ -1,0 +1,72 @@
+"""The vehicles' clocks: the only clock the ground station measures a vehicle's durations on.
+
+Each vehicle reports its own time (``time_boot_ms``); a wait for one vehicle (a resend, its arrival,
+its dwell) is measured on that vehicle's reported time, so it holds whatever speed a simulator runs
+at, however late the ground station reads. Silence, and the budgets of waits for many vehicles,
+are measured on the *fleet clock*: how far the vehicles' own clocks have moved since a mark. Each
+vehicle's progress is counted separately (no offsets between vehicles to estimate, a reboot adds
+nothing), and of those the second largest is taken once three or more count, so a single vehicle
+with a wild clock cannot move it. Nothing here reads a clock or extrapolates at an estimated rate:
+the fleet clock moves only when vehicles report time.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+
+import numpy as np
+
+REBOOT_S = 1.0
+"""A vehicle's time going back by more than this is a reboot: its progress carries on from there."""
+
+Mark = np.ndarray
+"""Every vehicle's progress at one moment, to measure from (``FleetClock.mark``)."""
+
+
+class FleetClock:
+    def __init__(self, sysids: Sequence[int]) -> None:
+        self._index = {s: k for k, s in enumerate(sysids)}
+        self._progress = np.zeros(len(sysids))
+        """Seconds each vehicle's own clock has moved since first heard (reboots skipped)."""
+        self._latest: list[float | None] = [None] * len(sysids)
+        self._start = self.mark()
+        self._start_wall: float | None = None
+        self._last_wall: float | None = None
+
+    def report(self, sysid: int, time_s: float, wall_s: float) -> None:
+        """Vehicle ``sysid`` says its clock reads ``time_s`` (received at wall time ``wall_s``)."""
+        k = self._index.get(sysid)
+        if k is None or not math.isfinite(time_s):
+            return
+        latest = self._latest[k]
+        if latest is None or time_s < latest - REBOOT_S:
+            self._latest[k] = time_s
+            if self._start_wall is None:
+                self._start_wall = wall_s
+        elif time_s > latest:
+            self._progress[k] += time_s - latest
+            self._latest[k] = time_s
+            self._last_wall = wall_s
+
+    def mark(self) -> Mark:
+        return self._progress.copy()
+
+    def since(self, mark: Mark, among: Iterable[int], excluding: int | None = None) -> float:
+        """How far the clocks of ``among`` (but ``excluding``) moved since ``mark``: the second
+        largest of their moves with three or more of them, else the largest; 0 with none."""
+        rows = [self._index[s] for s in among if s != excluding and s in self._index]
+        if not rows:
+            return 0.0
+        moved = np.sort(self._progress[rows] - mark[rows])
+        return float(moved[-2] if len(moved) >= 3 else moved[-1])
+
+    def elapsed(self, among: Iterable[int]) -> float:
+        """The fleet clock since the first vehicle was heard."""
+        return self.since(self._start, among)
+
+    def achieved_speedup(self, among: Iterable[int]) -> float | None:
+        """Fleet-clock seconds per wall second since the first vehicle was heard (None before)."""
+        if self._start_wall is None or self._last_wall is None or self._last_wall <= self._start_wall:
+            return None
+        return self.elapsed(among) / (self._last_wall - self._start_wall)
