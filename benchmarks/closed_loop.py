@@ -1,67 +1,163 @@
-"""Closed-loop missions over MAVLink against sitl_mock: success rate and wall time per mission.
+"""Closed-loop missions over MAVLink against sitl_mock, quiet or beside CPU hogs: does the main job finish?
 
     python benchmarks/closed_loop.py [--mission missions/paper-4-sources.toml] [--missions 20]
-                                     [--speedup 100] [--first-seed 1]
+                                     [--speedup X] [--hogs N] [--first-seed 1]
+    python benchmarks/closed_loop.py --compare-speedups 10,50,100 [--hogs N] [--seed 1]
 
-Each mission starts the mission's mock vehicles in a child process (as ``planner run`` does),
-flies the whole mission with the ground station over UDP on 127.0.0.1, brings the vehicles home,
-and is judged against the simulated sources by the engine issue's strict rule. Prints one line
-per mission and the totals (success with a 95% Wilson interval, median wall and mission time).
+Each mission is the main job exactly as a user runs it: ``planner run MISSION --seed S --result R
+--log L`` in a child process (ground station, log writer and mock vehicles: three processes), judged
+by ``success`` in its result JSON (the engine issue's strict rule against the simulated sources).
+``--hogs N`` runs N ``python3 -c 'while True: pass'`` beside every mission, started before it and
+ended after it. Prints one line per mission and the totals: successes with a 95% Wilson interval,
+median and largest wall time, median mission time (the vehicles' clock) and the achieved speed-up.
+
+``--compare-speedups`` flies one seed at each speed-up and prints the mission time on the vehicles'
+clock, the declarations and the achieved speed-up side by side, with the largest spread of the
+mission times: a mission measured on the vehicles' clock should barely depend on the machine.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import statistics
+import subprocess
+import sys
+import tempfile
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 from planner.experiments.montecarlo import wilson_interval
-from planner.field import fly, mock_vehicles
-from planner.mission import load_mission
 
 ROOT = Path(__file__).resolve().parent.parent
+WALL_LIMIT_S = 900.0
+"""A mission still running after this is stopped (SIGTERM: it brings its vehicles home) and failed."""
+
+
+@contextmanager
+def hogs(count: int) -> Iterator[None]:
+    """``count`` CPU-bound processes for the duration of the block."""
+    procs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(count)]
+    try:
+        yield
+    finally:
+        for p in procs:
+            p.kill()
+        for p in procs:
+            p.wait()
+
+
+def run_mission(mission: str, seed: int, speedup: float | None, hog_count: int) -> tuple[dict | None, float]:
+    """One ``planner run``; its result JSON (None if it wrote none) and its wall time."""
+    with tempfile.TemporaryDirectory() as tmp:
+        result = Path(tmp) / "result.json"
+        args = [sys.executable, "-m", "planner.cli", "run", mission, "--seed", str(seed)]
+        args += ["--result", str(result), "--log", str(Path(tmp) / "flight.mcap")]
+        if speedup is not None:
+            args += ["--speedup", f"{speedup:g}"]
+        with hogs(hog_count):
+            started = time.monotonic()
+            child = subprocess.Popen(
+                args, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, cwd=ROOT
+            )
+            try:
+                _, errors = child.communicate(timeout=WALL_LIMIT_S)
+            except subprocess.TimeoutExpired:
+                child.terminate()
+                _, errors = child.communicate()
+            wall = time.monotonic() - started
+        if not result.exists():
+            print(f"  seed {seed}: no result ({(errors or '').strip().splitlines()[-1:]})", flush=True)
+            return None, wall
+        return json.loads(result.read_text()), wall
+
+
+def describe(seed: int, data: dict | None, wall: float) -> str:
+    if data is None:
+        return f"seed {seed}: FAILED (no result), wall {wall:.1f} s"
+    minutes = (data["mission_time_s"] or 0.0) / 60
+    pace = data.get("achieved_speedup") or 0.0
+    left = sum((data.get("vehicles_left_out") or {}).values())
+    landed = len(data.get("vehicles_landed", []))
+    return (
+        f"seed {seed}: {'success' if data.get('success') else 'FAILED '} {len(data['sources'])} sources, "
+        f"{data['generations']} generations, mission time {minutes:.1f} min, achieved {pace:.1f}x, "
+        f"lost {data['vehicles_lost']}, left out {left}, landed {landed}/{len(data['vehicles'])}, "
+        f"wall {wall:.1f} s, {data['stopped_by']}"
+    )
+
+
+def missions(args: argparse.Namespace) -> None:
+    label = f"speed-up {args.speedup:g}" if args.speedup else "the mission's speed-up"
+    print(
+        f"{Path(args.mission).name}: {args.missions} missions, {label}, {args.hogs} CPU hog(s) beside\n",
+        flush=True,
+    )
+    walls, times, paces, successes = [], [], [], 0
+    for seed in range(args.first_seed, args.first_seed + args.missions):
+        data, wall = run_mission(args.mission, seed, args.speedup, args.hogs)
+        print(describe(seed, data, wall), flush=True)
+        walls.append(wall)
+        if data is None:
+            continue
+        successes += bool(data.get("success"))
+        if data["mission_time_s"] is not None:
+            times.append(data["mission_time_s"])
+        if data.get("achieved_speedup"):
+            paces.append(data["achieved_speedup"])
+    low, high = wilson_interval(successes, args.missions)
+    print(
+        f"\nsuccess {successes}/{args.missions} = {successes / args.missions:.0%} (95% Wilson {low:.0%}-{high:.0%})"
+    )
+    print(f"wall time per mission: median {statistics.median(walls):.1f} s, largest {max(walls):.1f} s")
+    if times:
+        print(f"median mission time {statistics.median(times) / 60:.1f} min (vehicles' clock)")
+    if paces:
+        print(
+            f"achieved speed-up: median {statistics.median(paces):.1f}x (min {min(paces):.1f}x, max {max(paces):.1f}x)"
+        )
+
+
+def compare(args: argparse.Namespace) -> None:
+    speedups = [float(x) for x in args.compare_speedups.split(",")]
+    print(f"{Path(args.mission).name}, seed {args.seed}, {args.hogs} CPU hog(s) beside\n", flush=True)
+    rows = []
+    for speedup in speedups:
+        data, wall = run_mission(args.mission, args.seed, speedup, args.hogs)
+        print(f"speed-up {speedup:g}: " + describe(args.seed, data, wall), flush=True)
+        if data is not None and data["mission_time_s"] is not None:
+            sources = sorted((round(s["x"], 1), round(s["y"], 1)) for s in data["sources"])
+            rows.append((speedup, data["mission_time_s"], sources))
+    if len(rows) >= 2:
+        times = [t for _, t, _ in rows]
+        spread = (max(times) - min(times)) / min(times)
+        same = all(r[2] == rows[0][2] for r in rows)
+        print(
+            f"\nmission time (vehicles' clock): {', '.join(f'{s:g}x {t / 60:.2f} min' for s, t, _ in rows)}"
+        )
+        print(
+            f"largest spread {spread:.1%} of the shortest; same declarations (0.1 m): {'yes' if same else 'no'}"
+        )
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--mission", default=str(ROOT / "missions" / "paper-4-sources.toml"))
     parser.add_argument("--missions", type=int, default=20)
-    parser.add_argument("--speedup", type=float, default=100.0)
+    parser.add_argument(
+        "--speedup", type=float, default=None, help="default: the mission's simulation.speedup"
+    )
+    parser.add_argument("--hogs", type=int, default=0, help="CPU-bound processes beside every mission")
     parser.add_argument("--first-seed", type=int, default=1)
+    parser.add_argument("--compare-speedups", default=None, metavar="X,Y,...")
+    parser.add_argument("--seed", type=int, default=1, help="the seed of --compare-speedups")
     args = parser.parse_args()
-    mission = load_mission(args.mission)
-    print(
-        f"{Path(args.mission).name}: {mission.swarm.robots} mock vehicles, speed-up {args.speedup:g}, "
-        f"{args.missions} missions\n",
-        flush=True,
-    )
-    walls, times, successes = [], [], 0
-    for seed in range(args.first_seed, args.first_seed + args.missions):
-        started = time.monotonic()
-        with mock_vehicles(args.mission, mission, seed, args.speedup) as links:
-            result = fly(mission, links, seed, events=lambda text: None)
-        wall = time.monotonic() - started
-        data = result.to_dict(mission)
-        successes += bool(data.get("success"))
-        walls.append(wall)
-        if data["mission_time_s"] is not None:
-            times.append(data["mission_time_s"])
-        print(
-            f"seed {seed}: {'success' if data.get('success') else 'FAILED '} {len(data['sources'])} sources, "
-            f"{data['generations']} generations, mission time {data['mission_time_s'] or 0:.0f} s, "
-            f"lost {data['vehicles_lost']}, wall {wall:.1f} s, {data['stopped_by']}",
-            flush=True,
-        )
-    low, high = wilson_interval(successes, args.missions)
-    print(
-        f"\nsuccess {successes}/{args.missions} = {successes / args.missions:.0%} "
-        f"(95% Wilson {low:.0%}-{high:.0%})"
-    )
-    print(
-        f"median wall time per mission {statistics.median(walls):.1f} s; "
-        f"median mission time {statistics.median(times) / 60:.1f} min (simulated)"
-    )
+    if args.compare_speedups:
+        compare(args)
+    else:
+        missions(args)
 
 
 if __name__ == "__main__":

@@ -79,6 +79,9 @@ class FieldResult:
             "samples": self.engine.samples,
             "rejected_readings": self.engine.rejected_readings,
             "vehicles_sent_home": sorted(self.fleet.retired),
+            "vehicles_left_out": {str(s): n for s, n in sorted(self.fleet.left_out.items())},
+            "vehicles_landed": sorted(s for s, t in self.fleet.trackers.items() if not t.armed),
+            "achieved_speedup": self.fleet.achieved_speedup(),
             "ground_station": self.fleet.counters(),
         }
         if mission.simulation is not None:

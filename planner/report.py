@@ -126,13 +126,21 @@ def print_sources(data: dict) -> None:
         )
     Console(file=sys.stdout).print(table)
     lost = ", ".join(map(str, data["vehicles_lost"])) or "none"
+    home = data.get("vehicles_sent_home") or []
+    left_out = data.get("vehicles_left_out") or {}
+    extra = f", sent home: {', '.join(map(str, home))}" if home else ""
+    if left_out:
+        legs = sum(left_out.values())
+        extra += f", left out of a generation {legs} time(s) (vehicles {', '.join(left_out)})"
     minutes = "-" if data["mission_time_s"] is None else f"{data['mission_time_s'] / 60:.1f} min"
+    pace = data.get("achieved_speedup")
+    pace_text = "" if pace is None else f" ({pace:.1f}x real time)"
     verdict = (
         ""
         if "success" not in data
         else f"; against the simulated sources: {'success' if data['success'] else 'FAILED'}"
     )
     Console(file=sys.stdout).print(
-        f"{len(data['vehicles'])} vehicles, lost: {lost}; {data['generations']} generations, "
-        f"mission time {minutes}{verdict}"
+        f"{len(data['vehicles'])} vehicles, lost: {lost}{extra}; {data['generations']} generations, "
+        f"mission time {minutes}{pace_text}{verdict}"
     )
