@@ -109,14 +109,16 @@ def missions(args: argparse.Namespace) -> None:
             paces.append(data["achieved_speedup"])
     low, high = wilson_interval(successes, args.missions)
     print(
-        f"\nsuccess {successes}/{args.missions} = {successes / args.missions:.0%} (95% Wilson {low:.0%}-{high:.0%})"
+        f"\nsuccess {successes}/{args.missions} = {successes / args.missions:.0%} "
+        f"(95% Wilson {low:.0%}-{high:.0%})"
     )
     print(f"wall time per mission: median {statistics.median(walls):.1f} s, largest {max(walls):.1f} s")
     if times:
         print(f"median mission time {statistics.median(times) / 60:.1f} min (vehicles' clock)")
     if paces:
         print(
-            f"achieved speed-up: median {statistics.median(paces):.1f}x (min {min(paces):.1f}x, max {max(paces):.1f}x)"
+            f"achieved speed-up: median {statistics.median(paces):.1f}x "
+            f"(min {min(paces):.1f}x, max {max(paces):.1f}x)"
         )
 
 
@@ -138,7 +140,8 @@ def compare(args: argparse.Namespace) -> None:
             f"\nmission time (vehicles' clock): {', '.join(f'{s:g}x {t / 60:.2f} min' for s, t, _ in rows)}"
         )
         print(
-            f"largest spread {spread:.1%} of the shortest; same declarations (0.1 m): {'yes' if same else 'no'}"
+            f"largest spread {spread:.1%} of the shortest; "
+            f"same declarations (0.1 m): {'yes' if same else 'no'}"
         )
 
 
