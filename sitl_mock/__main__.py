@@ -46,7 +46,11 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--sysid-base", type=int, default=1, help="system id of the first vehicle (default 1)")
     p.add_argument("--seed", type=int, default=0, help="seed of every random draw (default 0)")
     p.add_argument(
-        "--max-rate", type=float, default=50.0, help="wall-clock cap per periodic message in Hz, 0 = none"
+        "--max-rate",
+        type=float,
+        default=0.0,
+        help="wall-clock cap per periodic message in Hz, for benchmarks (default 0 = none: with a cap the "
+        "telemetry rates in simulated time would depend on the speed-up)",
     )
     p.add_argument(
         "--position-delay", type=float, default=3.0, help="simulated s until arming is possible (default 3)"
@@ -101,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
         if speedup is None:
             speedup = float(getattr(mission.simulation, "speedup", 1.0) or 1.0)
         autopilot = AutopilotConfig(
-            boot_s=min(1.0, args.position_delay),
+            boot_s=min(0.1, args.position_delay),
             position_estimate_s=args.position_delay,
             copter=CopterConfig(gps_noise_m=args.gps_noise or 0.0),
         )
@@ -160,6 +164,11 @@ def main(argv: list[str] | None = None) -> int:
             break
         stop.wait(0.2 if remaining is None else min(0.2, remaining))
     fleet.stop()
+    print(
+        f"sitl-mock: stopped at {fleet.sim_time:.1f} simulated s; achieved speed-up "
+        f"{fleet.achieved_speedup:.1f} (requested {speedup:g})",
+        flush=True,
+    )
     if fleet.error is not None:
         print(f"sitl-mock: error: the simulation loop failed: {fleet.error!r}", file=sys.stderr)
         return 1

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import struct
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import IntEnum
@@ -62,8 +63,10 @@ class AutopilotConfig:
 
     sysid: int = 1
     compid: int = 1
-    boot_s: float = 1.0
-    """Until then system_status is BOOT and incoming messages are ignored ("ArduPilot Ready")."""
+    boot_s: float = 0.1
+    """Until then ("ArduPilot Ready") the vehicle sends nothing at all and ignores what it receives,
+    so the first heartbeat a ground station hears is already STANDBY, as from ArduCopter SITL
+    streaming over UDP from its start."""
     position_estimate_s: float = 3.0
     """When the EKF has a position and home is set; arming fails before (about 40 s on real SITL)."""
     physics_dt: float = 0.1
@@ -73,7 +76,10 @@ class AutopilotConfig:
     stream_phase: float = 0.0
     """Where in each interval this vehicle's periodic messages fall, a fraction in [0, 1): a fleet
     spreads its vehicles so they do not all send in the same loop iteration."""
-    timesync_period_s: float = 10.0
+    timesync_period_s: float = 1.0
+    """TIMESYNC requests (ArduPilot: every 10 s); the answers feed the fleet's speed-up governor."""
+    timesync_memory: int = 8
+    """How many of its latest TIMESYNC requests a vehicle remembers: only answers to those count."""
     copter: CopterConfig = field(default_factory=CopterConfig)
     gas: GasConfig = field(default_factory=GasConfig)
     rtl_alt_m: float = 15.0
@@ -177,6 +183,15 @@ class Autopilot:
         self.signing_request: tuple[bytes, int] | None = None
         """A SETUP_SIGNING accepted (key, initial timestamp), until the fleet installs it on the link."""
         self.time_s = 0.0
+        """Simulated time of the last physics step (a multiple of ``physics_dt``)."""
+        self.clock_s = 0.0
+        """The vehicle's clock: the latest time it was ticked or handed a message, at or after
+        ``time_s`` (less than a physics step after it). Every time stamp sent is this clock, so a
+        message ticked at its due time carries its due time."""
+        self.round_trips: list[tuple[float, float]] = []
+        """(sent, answered) simulated times of TIMESYNC requests a ground station answered, for the
+        fleet's governor to take."""
+        self._timesync_sent: deque[int] = deque(maxlen=max(1, config.timesync_memory))
         self._steps = 0
         self.params = self._make_params()
         self._outbox: list[Message] = []
@@ -192,7 +207,7 @@ class Autopilot:
         self._intervals: dict[int, float] = {}
         self._due: dict[int, float] = {}
         self._next_heartbeat = 0.0
-        self._next_timesync = config.timesync_period_s
+        self._next_timesync = 0.0
         self._next_gas = 0.0
         self._next_event = 0.0
         """Earliest due time of any periodic message; 0 forces a full check on the next tick."""
@@ -272,9 +287,10 @@ class Autopilot:
     # ------------------------------------------------------------------------------- interface
     def handle(self, msg: Message, now_s: float) -> list[Message]:
         """React to one message from a ground station at simulated time ``now_s``."""
+        self.clock_s = max(self.clock_s, now_s)
         self._advance(now_s)
         if not self._booted:
-            return self._drain()
+            return []
         target = getattr(msg, "target_system", 0)
         if target not in (0, self.config.sysid):
             return self._drain()
@@ -285,9 +301,16 @@ class Autopilot:
         return out + self._drain()
 
     def tick(self, now_s: float) -> list[Message]:
-        """Advance to ``now_s`` and return every periodic message that has come due."""
+        """Advance to ``now_s`` and return every periodic message that has come due.
+
+        Each message due is sent once, stamped ``now_s``: a caller that ticks at every
+        ``next_due`` (as the fleet does) gets every message with its own due time; a late tick
+        sends what is due once, not a burst. Before boot nothing is sent."""
+        self.clock_s = max(self.clock_s, now_s)
         self._advance(now_s)
-        now = self.time_s
+        now = self.clock_s
+        if not self._booted:
+            return []
         if now < self._next_event - 1e-6 and not self._outbox:
             return []  # the common case in a big fleet: nothing due on this step
         out = self._drain()
@@ -296,7 +319,9 @@ class Autopilot:
             out.append(self._heartbeat())
             self._next_heartbeat = _next(self._capped(1.0), phase, now)
         if now >= self._next_timesync - 1e-6:
-            out.append(mavlink2.MAVLink_timesync_message(0, int(now * 1e9)))
+            ts1 = round(now * 1e9)
+            self._timesync_sent.append(ts1)
+            out.append(mavlink2.MAVLink_timesync_message(0, ts1))
             self._next_timesync = _next(self._capped(self.config.timesync_period_s), phase, now)
         for msg_id, due in self._due.items():
             if now >= due - 1e-6:
@@ -305,7 +330,7 @@ class Autopilot:
                     out.append(m)
                 self._due[msg_id] = _next(self._capped(self._intervals[msg_id]), phase, now)
         rate = self.params["GAS_RATE_HZ"].value
-        gas_on = rate > 0 and self._booted
+        gas_on = rate > 0
         if gas_on and now >= self._next_gas - 1e-6:
             out.append(self._gas())
             self._next_gas = _next(self._capped(1.0 / rate), phase, now)
@@ -316,6 +341,12 @@ class Autopilot:
             *self._due.values(),
         )
         return out
+
+    @property
+    def next_due(self) -> float:
+        """Earliest simulated time a periodic message is due (infinite before boot: booting is a
+        physics event, seen by the next tick; 0 when a stream changed and any tick recomputes it)."""
+        return self._next_event if self._booted else math.inf
 
     def _capped(self, interval: float) -> float:
         return max(interval, self.config.min_stream_interval_s)
@@ -682,7 +713,7 @@ class Autopilot:
             self._due.pop(msg_id, None)
         else:
             self._intervals[msg_id] = interval_s
-            self._due[msg_id] = _first(self._capped(interval_s), self.config.stream_phase, self.time_s)
+            self._due[msg_id] = _first(self._capped(interval_s), self.config.stream_phase, self.clock_s)
         self._next_event = 0.0
 
     def _request_message(self, msg_id: int) -> int:
@@ -844,12 +875,16 @@ class Autopilot:
 
     def _on_timesync(self, msg: Message) -> list[Message]:
         if msg.tc1 != 0:
+            # an answer: counts only if it echoes one of our own recent requests, and only once
+            if msg.ts1 in self._timesync_sent:
+                self._timesync_sent.remove(msg.ts1)
+                self.round_trips.append((msg.ts1 * 1e-9, self.clock_s))
             return []
-        return [mavlink2.MAVLink_timesync_message(int(self.time_s * 1e9), msg.ts1)]
+        return [mavlink2.MAVLink_timesync_message(round(self.clock_s * 1e9), msg.ts1)]
 
     # ----------------------------------------------------------------------------- messages out
     def _time_ms(self) -> int:
-        return round(self.time_s * 1000)
+        return round(self.clock_s * 1000)
 
     def _heartbeat(self) -> Message:
         R = mavlink2
@@ -871,7 +906,7 @@ class Autopilot:
     def _reported_position(self) -> tuple[float, float, float]:
         """Position as the GPS/EKF reports it: the true one plus the GPS noise (if any)."""
         c = self.copter
-        ne, nn, nu = c.gps_offset(self.rng, self.time_s)
+        ne, nn, nu = c.gps_offset(self.rng, self.clock_s)
         return c.pos[0] + ne, c.pos[1] + nn, c.pos[2] + nu
 
     def _global_position_int(self) -> Message:
@@ -904,7 +939,7 @@ class Autopilot:
     def _gps_raw_int(self) -> Message:
         if not self._ekf_ready:
             return mavlink2.MAVLink_gps_raw_int_message(
-                int(self.time_s * 1e6), 1, 0, 0, 0, 65535, 65535, 0, 65535, 0
+                round(self.clock_s * 1e6), 1, 0, 0, 0, 65535, 65535, 0, 65535, 0
             )
         c = self.copter
         e, n, u = self._reported_position()
@@ -912,7 +947,7 @@ class Autopilot:
         ground = math.hypot(c.vel[0], c.vel[1])
         cog = round(math.degrees(math.atan2(c.vel[0], c.vel[1])) % 360 * 100) % 36000 if ground > 0.1 else 0
         return mavlink2.MAVLink_gps_raw_int_message(
-            int(self.time_s * 1e6),
+            round(self.clock_s * 1e6),
             6,
             round(lat * 1e7),
             round(lon * 1e7),
@@ -989,7 +1024,7 @@ class Autopilot:
 
     def _system_time(self) -> Message:
         return mavlink2.MAVLink_system_time_message(
-            int((self.unix_epoch_s + self.time_s) * 1e6), self._time_ms()
+            round((self.unix_epoch_s + self.clock_s) * 1e6), self._time_ms()
         )
 
     def _ekf_status_report(self) -> Message:
@@ -1033,7 +1068,7 @@ class Autopilot:
             0.0,
             0.0,
             0.0,
-            int(self.time_s * 1e6),
+            round(self.clock_s * 1e6),
         )
 
     def _gps_global_origin(self) -> Message | None:
@@ -1044,7 +1079,7 @@ class Autopilot:
             round(h.latitude * 1e7),
             round(h.longitude * 1e7),
             round(h.altitude * 1000),
-            int(self.time_s * 1e6),
+            round(self.clock_s * 1e6),
         )
 
     def _extended_sys_state(self) -> Message:
@@ -1078,7 +1113,7 @@ class Autopilot:
 
     def _gas(self) -> Message:
         e, n = self.home_enu[0] + self.copter.pos[0], self.home_enu[1] + self.copter.pos[1]
-        value = self.sensor.read(e, n, self.time_s, self.param("GAS_LAG_S"))
+        value = self.sensor.read(e, n, self.clock_s, self.param("GAS_LAG_S"))
         return self.gas_encoder.encode(self._time_ms(), value)
 
 

@@ -7,9 +7,11 @@ times are simulated seconds, like every other time a test or the planner sees fr
 from __future__ import annotations
 
 import heapq
+import math
 import selectors
 import socket
 import time
+from collections import deque
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Literal
@@ -50,38 +52,94 @@ class LinkSpec:
 
 
 class SimClock:
-    """Simulated time = speed-up x wall time, slipping instead of jumping when the loop falls behind.
+    """Simulated time: speed-up x wall time, but never ahead of what the simulation has computed.
 
-    ``advance()`` returns the simulated time the world should reach now. When one loop iteration
-    would have to cover more than ``max_step_s`` of simulated time the clock is rebased so the
-    simulation slows down (as ArduPilot SITL does) rather than skipping ahead; ``slipped_s``
-    records how much simulated time was given up.
+    ``target()`` is the simulated time the wall clock allows now; the loop computes the world up
+    to it in steps and records each with ``reach()``. When the loop cannot keep up (its work budget
+    runs out before the target), it calls ``rebase()``: the owed simulated time is given up
+    (``slipped_s`` adds it up), the clock restarts from what was computed, and the effective
+    speed-up drops instead of the simulation jumping ahead of its physics and telemetry, as
+    ArduPilot SITL slows down when the CPU cannot keep up. ``set_speedup()`` changes the rate from
+    now on (the governor's decisions) without a jump either way.
+
+    ``achieved_speedup`` is simulated seconds per wall second since the start, ``recent_speedup``
+    the same over the last few wall seconds (``mark()`` samples it).
     """
 
-    def __init__(
-        self, speedup: float, max_step_s: float = 1.0, wall: Callable[[], float] = time.monotonic
-    ) -> None:
-        if not speedup > 0:
-            raise ValueError(f"speed-up must be above 0, got {speedup}")
+    RECENT_WALL_S = 2.0
+
+    def __init__(self, speedup: float, wall: Callable[[], float] = time.monotonic) -> None:
+        if not (speedup > 0 and math.isfinite(speedup)):
+            raise ValueError(f"speed-up must be a finite number above 0, got {speedup}")
+        self.requested = speedup
         self.speedup = speedup
-        self.max_step_s = max_step_s
+        """The speed-up the clock runs at now: the requested one, or less once governed."""
         self._wall = wall
-        self._wall0 = wall()
+        self.started_wall = wall()
+        self._wall0 = self.started_wall
         self._sim0 = 0.0
         self.now_s = 0.0
         self.slipped_s = 0.0
+        """Simulated time given up because the loop could not compute it in time."""
+        self.rebases = 0
+        self._marks: deque[tuple[float, float]] = deque([(self.started_wall, 0.0)], maxlen=16)
 
-    def advance(self) -> float:
-        target = self._sim0 + (self._wall() - self._wall0) * self.speedup
-        if target - self.now_s > self.max_step_s:
-            self.slipped_s += target - self.now_s - self.max_step_s
-            target = self.now_s + self.max_step_s
-            self._sim0, self._wall0 = target, self._wall()
-        self.now_s = max(self.now_s, target)
-        return self.now_s
+    def target(self) -> float:
+        """The simulated time the wall clock allows now, at the current speed-up."""
+        return self._sim0 + (self._wall() - self._wall0) * self.speedup
+
+    def reach(self, sim_s: float) -> None:
+        """The world has been computed up to ``sim_s``."""
+        self.now_s = max(self.now_s, sim_s)
+
+    def rebase(self) -> float:
+        """Give up the simulated time owed beyond what was computed; returns how much."""
+        owed = max(0.0, self.target() - self.now_s)
+        self.slipped_s += owed
+        self.rebases += 1
+        self._sim0, self._wall0 = self.now_s, self._wall()
+        return owed
+
+    def set_speedup(self, speedup: float) -> None:
+        """Run at ``speedup`` from now on; the simulated time owed so far is kept."""
+        if not (speedup > 0 and math.isfinite(speedup)):
+            raise ValueError(f"speed-up must be a finite number above 0, got {speedup}")
+        self._sim0, self._wall0 = self.target(), self._wall()
+        self.speedup = speedup
+
+    def freeze(self) -> None:
+        """The loop has stopped: wall time stops counting for ``achieved_speedup`` from here."""
+        stopped = self._wall()
+        self._wall = lambda: stopped
 
     def wall_delay(self, sim_s: float) -> float:
         return max(0.0, sim_s / self.speedup)
+
+    def mark(self) -> None:
+        """Sample (wall, simulated) for ``recent_speedup``, at most a few times a wall second."""
+        wall = self._wall()
+        if wall - self._marks[-1][0] >= self.RECENT_WALL_S / 8:
+            self._marks.append((wall, self.now_s))
+            while len(self._marks) > 2 and wall - self._marks[1][0] >= self.RECENT_WALL_S:
+                self._marks.popleft()
+
+    @property
+    def achieved_speedup(self) -> float:
+        """Simulated seconds per wall second since the start (0 before any wall time passed)."""
+        wall = self._wall() - self.started_wall
+        return self.now_s / wall if wall > 0 else 0.0
+
+    @property
+    def recent_speedup(self) -> float:
+        """Simulated seconds per wall second over the last ``RECENT_WALL_S`` or so."""
+        wall0, sim0 = self._marks[0]
+        wall = self._wall() - wall0
+        return (self.now_s - sim0) / wall if wall > 0 else 0.0
+
+    @property
+    def recent_wall_s(self) -> float:
+        """How much wall time ``recent_speedup`` covers."""
+        return self._wall() - self._marks[0][0]
 
 
 @dataclass(frozen=True)

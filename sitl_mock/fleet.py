@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import selectors
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -26,6 +27,7 @@ from planner.world.sensor import SensorModel
 from sitl_mock.autopilot import Autopilot, AutopilotConfig, VehicleState
 from sitl_mock.endpoint import Faults, Link, LinkSpec, SimClock
 from sitl_mock.frame import HomeFrame
+from sitl_mock.pace import Governor
 from sitl_mock.sensor import GasConfig, GasSensor
 
 DEFAULT_CONNECT = "udpout:127.0.0.1:{14550+10*i}"
@@ -36,25 +38,28 @@ class FleetConfig:
     """How a fleet runs; the per-vehicle autopilot settings are a template copied per vehicle."""
 
     speedup: float = 1.0
-    max_wall_rate_hz: float = 50.0
-    """Cap on each periodic message per vehicle in wall-clock terms (0: no cap); see docs."""
+    """Requested speed-up: the most the fleet runs at (less when the CPU or a ground station
+    cannot keep up)."""
+    max_wall_rate_hz: float = 0.0
+    """Cap on each periodic message per vehicle in wall-clock terms, 0 (the default): no cap. A cap
+    makes the telemetry rates in simulated time depend on the speed-up, so a mission behaves
+    differently on the vehicles' clock at different speed-ups; it is for benchmarks only."""
     seed: int = 0
     autopilot: AutopilotConfig = field(default_factory=AutopilotConfig)
-    max_lag_wall_s: float = 0.05
-    """Most wall time one loop iteration may cover before the clock slips (SimClock): beyond it the
-    simulation slows down instead of jumping ahead."""
+    max_work_wall_s: float = 0.03
+    """Wall time one loop iteration may spend computing before it goes to read the sockets; when
+    that is not enough to reach the clock's target, the clock is rebased (SimClock): the
+    simulation slows down instead of jumping ahead of what it computed."""
+    govern: bool = True
+    """Let ground stations' answers to TIMESYNC lower the speed-up (sitl_mock.pace.Governor)."""
 
     def __post_init__(self) -> None:
         if not (self.speedup > 0 and math.isfinite(self.speedup)):
             raise ValueError(f"speed-up must be a finite number above 0, got {self.speedup}")
-        if not self.max_lag_wall_s > 0:
-            raise ValueError(f"max_lag_wall_s must be above 0, got {self.max_lag_wall_s}")
+        if not self.max_work_wall_s > 0:
+            raise ValueError(f"max_work_wall_s must be above 0, got {self.max_work_wall_s}")
         if self.max_wall_rate_hz < 0:
             raise ValueError(f"wall-clock rate cap must be at least 0 Hz, got {self.max_wall_rate_hz}")
-
-    @property
-    def max_step_s(self) -> float:
-        return max(self.autopilot.physics_dt, self.max_lag_wall_s * self.speedup)
 
 
 @dataclass(frozen=True)
@@ -71,6 +76,8 @@ class LoopStats:
     busy_s: float = 0.0
     started_wall: float = 0.0
     messages_in: int = 0
+    steps: int = 0
+    """Simulated-time steps computed (each ticks every live vehicle)."""
     handler_errors: int = 0
     """Messages whose handling raised; the message is dropped, the vehicle carries on."""
 
@@ -105,6 +112,7 @@ class Fleet:
         config: FleetConfig,
         plume: GasField | None = None,
         sensor_model: SensorModel | None = None,
+        wall: Callable[[], float] = time.monotonic,
     ) -> None:
         if not specs:
             raise ValueError("a fleet needs at least one vehicle")
@@ -112,7 +120,11 @@ class Fleet:
         self.specs = specs
         self.plume = plume
         self.sensor_model = sensor_model or SensorModel()
-        self.clock = SimClock(config.speedup, config.max_step_s)
+        self._wall = wall
+        self.clock = SimClock(config.speedup, wall)
+        self.governor = Governor(config.speedup)
+        self.warning: str | None = None
+        """The one line printed on stderr the first time the fleet could not keep up, if it was."""
         self.stats = LoopStats()
         self._lock = threading.RLock()
         self._stepped = threading.Condition(self._lock)
@@ -147,8 +159,9 @@ class Fleet:
 
     # ------------------------------------------------------------------------------ lifecycle
     def start(self) -> Fleet:
-        self.clock = SimClock(self.config.speedup, self.config.max_step_s)
-        self.stats = LoopStats(started_wall=time.monotonic())
+        self.clock = SimClock(self.config.speedup, self._wall)
+        self.governor = Governor(self.config.speedup)
+        self.stats = LoopStats(started_wall=self._wall())
         self._thread = threading.Thread(target=self._run, name="sitl-mock", daemon=True)
         self._thread.start()
         return self
@@ -187,24 +200,20 @@ class Fleet:
             self._stop.set()
         finally:
             with self._lock:
+                self.clock.freeze()
                 self._stepped.notify_all()
 
     def _loop(self) -> None:
         dt_sim = self.config.autopilot.physics_dt
-        timeout = min(0.02, max(0.0005, dt_sim / self.config.speedup))
+        wall = self._wall
         while not self._stop.is_set():
-            start = time.monotonic()
+            start = wall()
             with self._lock:
-                now = self.clock.advance()
-                for v in self.vehicles.values():
-                    if v.killed:
-                        continue
-                    for msg in v.link.release(now):
-                        self._handle(v, msg, now)
-                    v.link.send(v.autopilot.tick(now), now)
-            self.stats.busy_s += time.monotonic() - start
+                self._compute(start + self.config.max_work_wall_s)
+            self.stats.busy_s += wall() - start
+            timeout = min(0.02, max(0.0005, dt_sim / self.clock.speedup))
             events = self._selector.select(timeout)
-            start = time.monotonic()
+            start = wall()
             with self._lock:
                 now = self.clock.now_s
                 for key, _ in events:
@@ -219,7 +228,67 @@ class Fleet:
                         self._handle(v, msg, now)
                 self.stats.iterations += 1
                 self._stepped.notify_all()
-            self.stats.busy_s += time.monotonic() - start
+            self.stats.busy_s += wall() - start
+
+    def _compute(self, deadline: float) -> None:
+        """Compute the world up to the clock's target in steps of at most one physics step, each
+        ticking every live vehicle, until the target or the wall-time ``deadline``; at the
+        deadline the clock is rebased, so simulated time never runs ahead of what was computed."""
+        clock = self.clock
+        dt = self.config.autopilot.physics_dt
+        target = clock.target()
+        live = [v for v in self.vehicles.values() if not v.killed]
+        while clock.now_s < target:
+            grid = (math.floor(clock.now_s / dt + 1e-9) + 1) * dt
+            t = min(target, grid)
+            for v in live:
+                self._step(v, t)
+            clock.reach(t)
+            self.stats.steps += 1
+            if clock.now_s < target and self._wall() >= deadline:
+                clock.rebase()
+                self._check_pace()
+                break
+        clock.mark()
+
+    def _step(self, v: Vehicle, t: float) -> None:
+        """One vehicle to ``t``: delayed messages, then a tick at every periodic due time before
+        ``t`` (each message carries its own due time), then a tick at ``t``."""
+        ap, link = v.autopilot, v.link
+        for msg in link.release(t):
+            self._handle(v, msg, t)
+        due = ap.next_due
+        while due < t - 1e-9:
+            due = max(due, ap.clock_s)
+            link.send(ap.tick(due), due)
+            after = ap.next_due
+            if after <= due + 1e-9:
+                break  # nothing further before t (defensive: tick always moves next_due on)
+            due = after
+        link.send(ap.tick(t), t)
+
+    def _check_pace(self) -> None:
+        """One line on stderr, once, when the CPU cannot give the speed-up asked for."""
+        clock = self.clock
+        if self.warning is not None or clock.recent_wall_s < 1.0:
+            return
+        recent = clock.recent_speedup
+        if recent < 0.8 * clock.speedup:
+            self.warning = (
+                f"sitl-mock: cannot keep up with speed-up {clock.speedup:g}: running at {recent:.0f}x"
+            )
+            print(self.warning, file=sys.stderr, flush=True)
+
+    def _govern(self, v: Vehicle) -> None:
+        """Feed the governor the vehicle's answered TIMESYNC round trips, less the injected delay."""
+        trips = v.autopilot.round_trips
+        if self.config.govern:
+            delay = 2 * v.link.faults.delay_s  # injected latency is not a ground station behind
+            for sent, answered in trips:
+                self.governor.add(sent, max(sent, answered - delay))
+            if self.governor.speedup != self.clock.speedup:
+                self.clock.set_speedup(self.governor.speedup)
+        trips.clear()
 
     def _handle(self, v: Vehicle, msg: object, now: float) -> None:
         """One incoming message; a malformed one that still trips the autopilot is counted, not fatal."""
@@ -229,6 +298,8 @@ class Fleet:
             self.stats.handler_errors += 1
             self.last_handler_error = exc
             return
+        if v.autopilot.round_trips:
+            self._govern(v)
         if v.autopilot.signing_request is not None:  # installed at once, as ArduPilot does
             v.link.setup_signing(*v.autopilot.signing_request)
             v.autopilot.signing_request = None
@@ -254,6 +325,25 @@ class Fleet:
     def sim_time(self) -> float:
         with self._lock:
             return self.clock.now_s
+
+    @property
+    def speedup(self) -> float:
+        """The speed-up the clock runs at now: the requested one unless a ground station's round
+        trips lowered it (the CPU may still deliver less: ``achieved_speedup``)."""
+        with self._lock:
+            return self.clock.speedup
+
+    @property
+    def achieved_speedup(self) -> float:
+        """Simulated seconds per wall second since ``start()`` (frozen when the loop stops)."""
+        with self._lock:
+            return self.clock.achieved_speedup
+
+    @property
+    def recent_speedup(self) -> float:
+        """Simulated seconds per wall second over the last two wall seconds or so."""
+        with self._lock:
+            return self.clock.recent_speedup
 
     def state(self, sysid: int) -> VehicleState:
         with self._lock:

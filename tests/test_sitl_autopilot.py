@@ -109,16 +109,30 @@ def global_target(east: float, north: float, rel_alt: float, ap: Autopilot) -> m
 
 
 # --------------------------------------------------------------------------------------- boot
-def test_boot_status_then_standby_and_messages_ignored_while_booting() -> None:
+def test_silent_while_booting_then_the_first_heartbeat_is_standby() -> None:
+    """As ArduCopter SITL streaming over UDP from its start: nothing before "ArduPilot Ready"."""
     sim = Sim(make(boot_s=2.0))
-    sim.run(0.5)
-    assert sim.of("HEARTBEAT")[0].system_status == R.MAV_STATE_BOOT
+    sim.run(1.9)
+    assert sim.sent == []  # no heartbeat, no timesync, no gas, nothing
     sim.send(R.MAVLink_set_mode_message(1, 1, Mode.GUIDED))
     assert sim.send(R.MAVLink_command_long_message(1, 1, 176, 0, 1, 4, 0, 0, 0, 0, 0)) == []
+    assert sim.ap.state().system_status == R.MAV_STATE_BOOT
     sim.run(3.0)
-    hb = sim.of("HEARTBEAT")[-1]
-    assert hb.system_status == R.MAV_STATE_STANDBY and hb.custom_mode == Mode.STABILIZE
+    first = sim.of("HEARTBEAT")[0]
+    assert first.system_status == R.MAV_STATE_STANDBY and first.custom_mode == Mode.STABILIZE
+    assert min(t for t, _ in sim.sent) == pytest.approx(2.0)
     assert (R.MAV_SEVERITY_INFO, "ArduPilot Ready") in sim.texts()
+    assert all(m.get_type() != "HEARTBEAT" or m.system_status != R.MAV_STATE_BOOT for _, m in sim.sent)
+
+
+def test_commands_right_after_the_first_heartbeat_are_answered_as_arducopter_does() -> None:
+    sim = Sim(make())  # default boot: 0.1 s, position estimate at 3 s
+    while not sim.of("HEARTBEAT"):
+        sim.run(sim.t + 0.05)
+    assert sim.t < 0.2 and sim.of("HEARTBEAT")[0].system_status == R.MAV_STATE_STANDBY
+    assert sim.command(R.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 10) == R.MAV_RESULT_FAILED
+    assert sim.command(R.MAV_CMD_COMPONENT_ARM_DISARM, 1) == R.MAV_RESULT_FAILED
+    assert (R.MAV_SEVERITY_CRITICAL, "PreArm: Need Position Estimate") in sim.texts()
 
 
 def test_only_heartbeat_statustext_timesync_home_and_gas_without_a_request() -> None:
@@ -135,7 +149,7 @@ def test_only_heartbeat_statustext_timesync_home_and_gas_without_a_request() -> 
     }
     assert 29 <= len(sim.of("HEARTBEAT")) <= 31
     assert len(sim.of("HOME_POSITION")) == 1
-    assert 2 <= len(sim.of("TIMESYNC")) <= 3
+    assert 29 <= len(sim.of("TIMESYNC")) <= 31  # every simulated second, for the governor
     hb = sim.of("HEARTBEAT")[-1]
     assert (hb.type, hb.autopilot, hb.base_mode, hb.mavlink_version) == (2, 3, 81, 3)
 
@@ -536,6 +550,23 @@ def test_timesync_is_answered_with_the_vehicle_clock() -> None:
     assert [(m.get_type(), m.ts1) for m in out] == [("TIMESYNC", 123456789)]
     assert out[0].tc1 == 5_000_000_000
     assert sim.send(R.MAVLink_timesync_message(42, 1)) == []  # a reply, not a request
+    assert sim.ap.round_trips == []  # ... to nothing the vehicle sent: ignored
+
+
+def test_answers_to_its_own_timesync_requests_give_round_trips_once_each() -> None:
+    sim = Sim(make(timesync_memory=8))
+    sim.run(12.0)
+    sent = [m.ts1 for m in sim.of("TIMESYNC")]
+    assert sent[:3] == [100_000_000, 1_000_000_000, 2_000_000_000] and len(sent) == 13
+    assert all(m.tc1 == 0 for m in sim.of("TIMESYNC"))
+    last = sent[-1]
+    sim.run(12.2)
+    # the answer, a duplicate of it, a value never sent, one sent too long ago (not remembered)
+    for ts1 in (last, last, last + 1, sent[0]):
+        sim.send(R.MAVLink_timesync_message(7, ts1))
+    assert len(sim.ap.round_trips) == 1
+    sent_s, answered_s = sim.ap.round_trips[0]
+    assert sent_s == pytest.approx(12.0) and answered_s == pytest.approx(12.2)
 
 
 def test_global_int_frame_is_amsl_and_local_offset_is_relative() -> None:

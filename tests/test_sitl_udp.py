@@ -27,7 +27,7 @@ from planner.mission.links import expand_template
 from planner.world.plume import Plume
 from sitl_mock.__main__ import main
 from sitl_mock.autopilot import AutopilotConfig, Mode
-from sitl_mock.endpoint import Faults, Link, LinkSpec, SimClock
+from sitl_mock.endpoint import Faults, Link, LinkSpec
 from sitl_mock.fleet import Fleet, FleetConfig, fleet_from_mission
 
 R = mavlink2
@@ -47,7 +47,7 @@ def gcs_port(gcs: mavutil.mavfile) -> int:
 
 
 def make_fleet(
-    connect: str, count: int = 1, speedup: float = SPEEDUP, rate_cap: float = 160.0, **ap: object
+    connect: str, count: int = 1, speedup: float = SPEEDUP, rate_cap: float = 0.0, **ap: object
 ) -> Fleet:
     autopilot = AutopilotConfig(**ap)  # type: ignore[arg-type]
     config = FleetConfig(speedup=speedup, max_wall_rate_hz=rate_cap, seed=3, autopilot=autopilot)
@@ -70,8 +70,9 @@ def link() -> Iterator[tuple[mavutil.mavfile, Fleet]]:
 
 
 def wait_booted(gcs: mavutil.mavfile) -> None:
-    """A heartbeat past BOOT: messages sent while the autopilot boots are ignored, as on ArduPilot."""
-    recv(gcs, "HEARTBEAT", timeout=5, cond="HEARTBEAT.system_status!=1")
+    """The first heartbeat: the vehicle sends nothing before it is booted, so it is already STANDBY."""
+    hb = recv(gcs, "HEARTBEAT", timeout=5)
+    assert hb.system_status == R.MAV_STATE_STANDBY
 
 
 def recv(gcs: mavutil.mavfile, kind: str | list[str], timeout: float = 3.0, cond: str | None = None):
@@ -293,7 +294,8 @@ def test_three_vehicles_on_udpin_each_with_its_own_sysid_and_local_origin() -> N
                 clients.append(c)
             homes = set()
             for sysid, c in zip((1, 2, 3), clients, strict=True):
-                hb = recv(c, "HEARTBEAT", timeout=5, cond="HEARTBEAT.system_status!=1")
+                hb = recv(c, "HEARTBEAT", timeout=5)
+                assert hb.system_status == R.MAV_STATE_STANDBY
                 assert hb.get_srcSystem() == sysid
                 recv(c, "HOME_POSITION", timeout=5)
                 set_interval(c, R.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 4, sysid=sysid)
@@ -322,19 +324,6 @@ def test_tcpin_link_and_new_client_takes_over() -> None:
             finally:
                 c.close()
     assert fleet.error is None
-
-
-def test_sim_clock_slips_instead_of_jumping_when_the_loop_stalls() -> None:
-    wall = [0.0]
-    clock = SimClock(100.0, max_step_s=5.0, wall=lambda: wall[0])
-    wall[0] = 0.04
-    assert clock.advance() == pytest.approx(4.0)
-    wall[0] = 1.04  # a one-second stall: 100 simulated seconds owed
-    assert clock.advance() == pytest.approx(9.0) and clock.slipped_s == pytest.approx(95.0)
-    wall[0] = 1.05
-    assert clock.advance() == pytest.approx(10.0)  # and on at 100x from there
-    with pytest.raises(ValueError, match="speed-up"):
-        SimClock(0.0)
 
 
 def test_incoming_drops_lose_commands() -> None:
