@@ -421,6 +421,9 @@ class Autopilot:
         if not self._booted and now >= cfg.boot_s:
             self._booted = True
             self._next_event = 0.0
+            rate = self.params["GAS_RATE_HZ"].value
+            if rate > 0:  # the first reading on its grid, like every later one
+                self._next_gas = _first(self._capped(1.0 / rate), cfg.stream_phase, now)
             major, minor, patch = VERSION
             self._text(mavlink2.MAV_SEVERITY_INFO, f"ArduCopter V{major}.{minor}.{patch} (sitl_mock)")
             self._text(mavlink2.MAV_SEVERITY_INFO, "ArduPilot Ready")

@@ -5,6 +5,7 @@ Every wait is on a condition with a bounded wall-clock timeout; ports come from 
 
 from __future__ import annotations
 
+import itertools
 import os
 import re
 import socket
@@ -542,3 +543,178 @@ def test_wait_until_sees_the_condition_and_times_out_otherwise() -> None:
         assert 0.15 < time.monotonic() - started < 1.0
     assert not fleet.wait_until(lambda f: f.sim_time < 0, 0.5)  # stopped: returns at once
     fleet.stop()  # a second stop is harmless
+
+
+# ---------------------------------------------------------------------------- boot, pace, clock
+def test_first_heartbeat_is_standby_and_commands_sent_at_once_are_answered() -> None:
+    """As ArduCopter SITL streaming over UDP from its start: nothing before the first heartbeat,
+    which is STANDBY; a takeoff sent right after it, disarmed, and an arm before the position
+    estimate are both refused at once."""
+    gcs = gcs_listening()
+    fleet = make_fleet(f"udpout:127.0.0.1:{gcs_port(gcs)}", speedup=10.0, position_estimate_s=20.0)
+    try:
+        with fleet:
+            first = gcs.recv_match(blocking=True, timeout=5)
+            while first is not None and first.get_type() == "STATUSTEXT":  # "ArduPilot Ready" may lead
+                first = gcs.recv_match(blocking=True, timeout=5)
+            assert first is not None and first.get_type() == "HEARTBEAT"
+            assert first.system_status == R.MAV_STATE_STANDBY
+            result, _ = command_seen(gcs, R.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 10)
+            assert result == R.MAV_RESULT_FAILED
+            assert command(gcs, R.MAV_CMD_COMPONENT_ARM_DISARM, 1) == R.MAV_RESULT_FAILED
+            text = recv(gcs, "STATUSTEXT", cond="STATUSTEXT.severity==2")
+            assert text.text == "PreArm: Need Position Estimate"
+            assert fleet.sim_time < 20.0 and not fleet.state(1).armed
+    finally:
+        gcs.close()
+    assert fleet.error is None
+
+
+def readings(gcs: mavutil.mavfile, kind: str, count: int, timeout: float = 20.0) -> list[int]:
+    """time_boot_ms of the next ``count`` messages of ``kind``."""
+    out: list[int] = []
+    deadline = time.monotonic() + timeout
+    while len(out) < count and time.monotonic() < deadline:
+        m = gcs.recv_match(type=kind, blocking=True, timeout=0.2)
+        if m is not None:
+            out.append(m.time_boot_ms)
+    assert len(out) == count, f"{len(out)} {kind} of {count} within {timeout} s"
+    return out
+
+
+def test_no_reading_or_position_is_skipped_at_a_high_speedup() -> None:
+    """At speed-up 200 (20 simulated seconds per loop's worth of old max step) every gas reading and
+    every position is sent, each with its own due time: consecutive time_boot_ms exactly apart."""
+    gcs = gcs_listening()
+    fleet = make_fleet(f"udpout:127.0.0.1:{gcs_port(gcs)}", speedup=200.0)
+    try:
+        with fleet:
+            wait_booted(gcs)
+            set_interval(gcs, R.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 10)
+            gas = readings(gcs, "NAMED_VALUE_FLOAT", 200)
+            assert {b - a for a, b in itertools.pairwise(gas)} == {250}, gas
+            positions = readings(gcs, "GLOBAL_POSITION_INT", 300)
+            assert {b - a for a, b in itertools.pairwise(positions)} == {100}
+    finally:
+        gcs.close()
+    assert fleet.error is None
+
+
+class SlowWall:
+    """A wall clock that charges ``cost_s`` for every look at it: a CPU far too slow for the speed-up."""
+
+    def __init__(self, cost_s: float) -> None:
+        self.cost_s = cost_s
+        self.t = 1000.0
+
+    def __call__(self) -> float:
+        self.t += self.cost_s
+        return self.t
+
+
+def test_a_loop_that_cannot_keep_up_rebases_and_still_sends_every_reading(
+    capsys: pytest.CaptureFixture,
+) -> None:
+    autopilot = AutopilotConfig()
+    config = FleetConfig(speedup=500.0, seed=3, autopilot=autopilot)
+    fleet = fleet_from_mission(MISSION, 2, config, connect="udpin:127.0.0.1:0")
+    fleet = Fleet(fleet.specs, fleet.config, fleet.plume, fleet.sensor_model, wall=SlowWall(0.004))
+    sent: list[tuple[float, object]] = []
+    link = fleet.vehicles[1].link
+    forward = link.send
+
+    def record(msgs: list, now_s: float) -> None:
+        sent.extend((now_s, m) for m in msgs)
+        forward(msgs, now_s)
+
+    link.send = record  # type: ignore[method-assign]
+    with fleet:
+        fleet.call(1, lambda ap: ap._set_stream(R.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 0.1))
+        assert fleet.wait_until(lambda f: f.sim_time > 60.0, 30)
+        achieved = fleet.achieved_speedup
+    assert fleet.error is None
+    assert fleet.clock.rebases > 0 and fleet.clock.slipped_s > 0
+    assert achieved < 250.0  # far below the 500 asked for: the simulation slowed down instead
+    gas = [m.time_boot_ms for _, m in sent if m.get_type() == "NAMED_VALUE_FLOAT"]
+    assert len(gas) > 200 and {b - a for a, b in itertools.pairwise(gas)} == {250}
+    positions = [m.time_boot_ms for _, m in sent if m.get_type() == "GLOBAL_POSITION_INT"]
+    assert len(positions) > 400 and {b - a for a, b in itertools.pairwise(positions)} == {100}
+    assert all(round(t * 1000) == m.time_boot_ms for t, m in sent if m.get_type() == "NAMED_VALUE_FLOAT")
+    err = capsys.readouterr().err.splitlines()
+    lines = [e for e in err if "cannot keep up" in e]
+    assert len(lines) == 1 and lines[0].startswith("sitl-mock: cannot keep up with speed-up 500: running at ")
+
+
+def answer_timesyncs(gcs: mavutil.mavfile, fleet: Fleet, sim_seconds: float, late: bool) -> int:
+    """Answer the vehicle's TIMESYNC requests for ``sim_seconds``: at once, or each only when the
+    next request arrives (a ground station about a simulated second behind). Returns the count."""
+    end = fleet.sim_time + sim_seconds
+    deadline = time.monotonic() + 30
+    pending: int | None = None
+    answered = 0
+    while fleet.sim_time < end and time.monotonic() < deadline:
+        m = gcs.recv_match(type="TIMESYNC", blocking=True, timeout=0.2)
+        if m is None or m.tc1 != 0:
+            continue
+        if late:
+            if pending is not None:
+                gcs.mav.timesync_send(123_456_789, pending)
+                answered += 1
+            pending = m.ts1
+        else:
+            gcs.mav.timesync_send(123_456_789, m.ts1)
+            answered += 1
+    return answered
+
+
+def test_round_trips_govern_the_speedup_and_no_answers_change_nothing() -> None:
+    for late in (False, True):
+        gcs = gcs_listening()
+        fleet = make_fleet(f"udpout:127.0.0.1:{gcs_port(gcs)}", speedup=20.0)
+        try:
+            with fleet:
+                wait_booted(gcs)
+                assert answer_timesyncs(gcs, fleet, 30.0, late) >= 10
+                governed = fleet.speedup
+        finally:
+            gcs.close()
+        assert fleet.error is None
+        if late:
+            assert governed <= 20.0 * 0.8**2  # answers a second late: slowed down, step by step
+            assert fleet.governor.changes >= 2
+        else:
+            assert governed == 20.0 and fleet.governor.changes == 0  # prompt answers: full speed
+    gcs = gcs_listening()
+    fleet = make_fleet(f"udpout:127.0.0.1:{gcs_port(gcs)}", speedup=20.0)
+    try:
+        with fleet:
+            wait_booted(gcs)
+            collect(gcs, fleet, 20.0)  # a client that never answers
+            assert fleet.speedup == 20.0
+    finally:
+        gcs.close()
+
+
+def test_cli_asked_for_speedup_500_reports_what_it_achieved() -> None:
+    """Forty vehicles at 500x are far beyond one Python loop: the mock says so once on stderr and
+    reports the speed-up it achieved when it stops."""
+    proc = subprocess.run(
+        [
+            *(sys.executable, "-m", "sitl_mock", "--mission", str(MISSION_PATH), "--count", "40"),
+            *("--speedup", "500", "--connect", "udpin:127.0.0.1:0", "--duration", "3"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert proc.returncode == 0, proc.stderr
+    final = proc.stdout.strip().splitlines()[-1]
+    match = re.fullmatch(
+        r"sitl-mock: stopped at ([\d.]+) simulated s; achieved speed-up ([\d.]+) \(requested 500\)", final
+    )
+    assert match, final
+    assert 0 < float(match.group(2)) < 500
+    warnings = [line for line in proc.stderr.splitlines() if "cannot keep up" in line]
+    assert len(warnings) == 1 and warnings[0].startswith(
+        "sitl-mock: cannot keep up with speed-up 500: running at "
+    )
