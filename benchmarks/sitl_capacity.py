@@ -9,8 +9,9 @@ Each vehicle is driven over real UDP the way a ground station would: REQUEST_DAT
 - ``cruise``: one target 7 km away; straight-line cruise is integrated without the controller, so
   this is the cheap upper bound.
 
-Telemetry runs at its default rates under the default wall-clock cap; the ground-station socket is
-bound but never read, so the kernel drops what it cannot buffer and no reader competes for the CPU.
+Telemetry runs at its default rates (no wall-clock cap unless --max-rate is given); the
+ground-station socket is bound but never read, so the kernel drops what it cannot buffer and no
+reader competes for the CPU.
 
 A fleet keeps up when simulated time advances at >= 98% of speed-up x wall time over the window.
 
