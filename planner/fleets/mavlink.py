@@ -116,6 +116,7 @@ class MavlinkFleet:
         self.left_out: dict[int, int] = {}
         """Generations each vehicle was heard in but came back from without a reading."""
         self._refusals: dict[int, list[protocol.Message]] = {}
+        self._local: dict[int, tuple[tuple[float | None, ...], tuple[float, float]]] = {}
         self._last_gcs_heartbeat = -math.inf
 
     # -- plumbing ------------------------------------------------------------------------------
@@ -165,19 +166,23 @@ class MavlinkFleet:
         self.links[sysid].send(msg)
 
     def pump(self, timeout: float = POLL_WALL_S) -> None:
-        """Read every link once (waiting up to ``timeout``), heartbeat, and check every vehicle."""
-        wait_readable(self.links.values(), timeout)
+        """Read every link with data (waiting up to ``timeout``), heartbeat, and check every vehicle."""
+        ready = set(map(id, wait_readable(self.links.values(), timeout)))
         wall = time.monotonic()
         heartbeats: set[int] = set()
-        for sysid, link in self.links.items():
-            tracker = self.trackers[sysid]
-            # A refusal is reported one poll later, with the reason the autopilot sent by then:
-            # ArduPilot's STATUSTEXT may follow its COMMAND_ACK in a later datagram.
-            for msg in self._refusals.pop(sysid, []):
+        # A refusal is reported one poll later, with the reason the autopilot sent by then:
+        # ArduPilot's STATUSTEXT may follow its COMMAND_ACK in a later datagram.
+        for sysid, refusals in self._refusals.items():
+            for msg in refusals:
                 self.events(
                     f"vehicle {sysid}: refused {_enum_name('MAV_CMD', msg.command)} "
                     f"({_enum_name('MAV_RESULT', msg.result)}): {self.last_text(sysid)}"
                 )
+        self._refusals.clear()
+        for sysid, link in self.links.items():
+            if id(link) not in ready:
+                continue
+            tracker = self.trackers[sysid]
             for msg in link.receive():
                 tracker.handle(msg, wall)
                 if msg.get_srcSystem() != sysid:
@@ -241,9 +246,14 @@ class MavlinkFleet:
         return texts[-1] if texts else "no reason given"
 
     def local_position(self, sysid: int) -> tuple[float, float]:
+        """Where the vehicle last said it was, in local metres (cached: asked every poll per leg)."""
         t = self.trackers[sysid]
-        e, n, _ = to_local(self.origin, t.lat, t.lon, t.alt_amsl)
-        return float(e), float(n)
+        key = (t.lat, t.lon, t.alt_amsl)
+        cached = self._local.get(sysid)
+        if cached is None or cached[0] != key:
+            e, n, _ = to_local(self.origin, t.lat, t.lon, t.alt_amsl)
+            cached = self._local[sysid] = (key, (float(e), float(n)))
+        return cached[1]
 
     # -- bringing the vehicles up ----------------------------------------------------------------
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from planner.mavlink import protocol
-from planner.mavlink.clock import FleetClock, Mark
+from planner.mavlink.clock import FleetClock
 from planner.mavlink.vehicle import VehicleTracker
 from planner.mission.schema import GroundStation
 
@@ -56,10 +56,11 @@ class Watchdog:
         self._sent_home: dict[int, float] = {}
         """Vehicles sent home for a low battery, and the vehicle's time of the latest RTL sent."""
         self.streams_requested = 0
-        self._heartbeat_marks: dict[int, Mark] = {}
+        self._heartbeats = clock.table()
         """The fleet clock's mark at each vehicle's latest heartbeat."""
-        self._time_marks: dict[int, tuple[float, Mark]] = {}
-        """Each vehicle's latest own time, and the fleet clock's mark when it first read so."""
+        self._time_seen: dict[int, float] = {}
+        self._times = clock.table()
+        """The fleet clock's mark when each vehicle's own time last moved (a stopped clock shows)."""
         self._streams_asked: dict[int, float] | None = None
         """Each vehicle's own time when its streams were last asked for again; None until connected."""
 
@@ -68,10 +69,7 @@ class Watchdog:
 
     def check(self, heartbeats: set[int], wall: float) -> None:
         """After a pump in which ``heartbeats`` came from these vehicles."""
-        mark = None
-        for sysid in heartbeats:
-            mark = self.clock.mark() if mark is None else mark
-            self._heartbeat_marks[sysid] = mark
+        self._heartbeats.note(heartbeats)
         self._check_lost(wall)
         self._check_retiring()
         self._keep_streams()
@@ -79,11 +77,10 @@ class Watchdog:
     def _check_lost(self, wall: float) -> None:
         timeout = self.gs.heartbeat_timeout_s
         reachable = [s for s in self.trackers if s not in self.lost]
-        for sysid, t in self.trackers.items():
-            mark = self._heartbeat_marks.get(sysid)
-            if mark is None or t.last_heartbeat_wall is None:
+        for sysid, quiet_fleet in self._heartbeats.moved(reachable).items():
+            t = self.trackers[sysid]
+            if t.last_heartbeat_wall is None:
                 continue
-            quiet_fleet = self.clock.since(mark, reachable, excluding=sysid)
             quiet_wall = wall - t.last_heartbeat_wall
             silent = quiet_fleet > timeout or quiet_wall > WALL_SILENCE_FACTOR * timeout
             if silent and sysid not in self.lost:
@@ -140,15 +137,18 @@ class Watchdog:
         if self._streams_asked is None:
             return
         asked = self._streams_asked
+        moving = [
+            s for s, t in self.trackers.items() if t.time_s is not None and self._time_seen.get(s) != t.time_s
+        ]
+        self._times.note(moving)
+        self._time_seen.update((s, self.trackers[s].time_s) for s in moving)
         reachable = [s for s in self.trackers if s not in self.lost]
+        still = self._times.moved(reachable)
         for sysid, t in self.trackers.items():
             if sysid in self.lost or t.time_s is None:
                 continue
             now = t.time_s
-            latest = self._time_marks.get(sysid)
-            if latest is None or latest[0] != now:
-                latest = self._time_marks[sysid] = (now, self.clock.mark())
-            frozen = self.clock.since(latest[1], reachable, excluding=sysid) > STREAM_STALE_S
+            frozen = still.get(sysid, 0.0) > STREAM_STALE_S
             wanted = ["GLOBAL_POSITION_INT", "SYS_STATUS"]
             if t.guided and t.armed:
                 wanted.append("POSITION_TARGET_GLOBAL_INT")
@@ -157,7 +157,7 @@ class Watchdog:
             if stale and (now - since > STREAM_STALE_S or frozen):
                 asked[sysid] = now
                 if frozen:
-                    self._time_marks[sysid] = (now, self.clock.mark())
+                    self._times.note([sysid])
                 self.streams_requested += 1
                 for msg in protocol.request_streams(sysid):
                     self.send(sysid, msg)

@@ -52,14 +52,17 @@ class FleetClock:
     def mark(self) -> Mark:
         return self._progress.copy()
 
-    def since(self, mark: Mark, among: Iterable[int], excluding: int | None = None) -> float:
-        """How far the clocks of ``among`` (but ``excluding``) moved since ``mark``: the second
-        largest of their moves with three or more of them, else the largest; 0 with none."""
-        rows = [self._index[s] for s in among if s != excluding and s in self._index]
-        if not rows:
-            return 0.0
-        moved = np.sort(self._progress[rows] - mark[rows])
-        return float(moved[-2] if len(moved) >= 3 else moved[-1])
+    def columns(self, among: Iterable[int]) -> list[int]:
+        return [self._index[s] for s in among if s in self._index]
+
+    def since(self, mark: Mark, among: Iterable[int]) -> float:
+        """How far the clocks of ``among`` moved since ``mark``: the second largest of their moves
+        with three or more of them, else the largest; 0 with none."""
+        return float(_robust_max((self._progress - mark)[None, self.columns(among)])[0])
+
+    def table(self) -> MarkTable:
+        """One mark per vehicle (when each was last heard from, say), all measured at once."""
+        return MarkTable(self)
 
     def elapsed(self, among: Iterable[int]) -> float:
         """The fleet clock since the first vehicle was heard."""
@@ -70,3 +73,34 @@ class FleetClock:
         if self._start_wall is None or self._last_wall is None or self._last_wall <= self._start_wall:
             return None
         return self.elapsed(among) / (self._last_wall - self._start_wall)
+
+
+class MarkTable:
+    """A mark per vehicle: how far the fleet clock moved since each vehicle's own mark, vectorised
+    (the watchdog asks it for every vehicle after every read of the links)."""
+
+    def __init__(self, clock: FleetClock) -> None:
+        self.clock = clock
+        n = len(clock._index)
+        self._rows = np.zeros((n, n))
+        self.noted = np.zeros(n, dtype=bool)
+
+    def note(self, sysids: Iterable[int]) -> None:
+        rows = self.clock.columns(sysids)
+        self._rows[rows] = self.clock._progress
+        self.noted[rows] = True
+
+    def moved(self, among: Iterable[int]) -> dict[int, float]:
+        """For every noted vehicle, how far the clocks of ``among`` moved since its mark."""
+        moved = _robust_max((self.clock._progress[None, :] - self._rows)[:, self.clock.columns(among)])
+        return {s: float(moved[k]) for s, k in self.clock._index.items() if self.noted[k]}
+
+
+def _robust_max(moves: np.ndarray) -> np.ndarray:
+    """Per row, the second largest entry with three or more columns, else the largest (0 with none)."""
+    count = moves.shape[1]
+    if count == 0:
+        return np.zeros(moves.shape[0])
+    if count < 3:
+        return moves.max(axis=1)
+    return np.partition(moves, count - 2, axis=1)[:, count - 2]

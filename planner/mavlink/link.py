@@ -55,6 +55,7 @@ class Link:
             signing.enable(self.conn.mav, signing_key, link_id)
         self.peer = pin_peer(self.conn)
         """Drops datagrams from any address but the vehicle's (planner/mavlink/peer.py)."""
+        self.udp = isinstance(self.conn, mavutil.mavudp)
 
     @property
     def rejected(self) -> int:
@@ -74,7 +75,7 @@ class Link:
 
     def receive(self) -> list[Message]:
         out: list[Message] = []
-        udp = isinstance(self.conn, mavutil.mavudp)
+        udp = self.udp
         for _ in range(MAX_MESSAGES_PER_POLL):
             try:
                 got = self._datagram() if udp else self.conn.recv_msg()
@@ -97,7 +98,9 @@ class Link:
     def _datagram(self) -> list[Message] | None:
         """The frames of one UDP datagram. A frame never spans datagrams, so a cut-off tail is dropped:
         pymavlink's parser is a byte stream, and the tail would swallow the next datagram's frames
-        (fuzzing found a garbage datagram could keep the ground station deaf to a vehicle)."""
+        (fuzzing found a garbage datagram could keep the ground station deaf to a vehicle).
+        pymavlink's per-connection bookkeeping (``post_message``) is skipped: nothing here reads it,
+        and it was a fifth of the cost of a frame."""
         data = self.conn.recv()
         if not data:
             return None
@@ -109,8 +112,6 @@ class Link:
             self.bad += 1
             parser.buf, parser.buf_index = bytearray(), 0
             parser.expected_length = mav.HEADER_LEN_V1 + 2
-        for msg in msgs:
-            self.conn.post_message(msg)
         return msgs
 
     def fileno(self) -> int | None:
@@ -122,8 +123,13 @@ class Link:
             self.conn.close()
 
 
-def wait_readable(links: Iterable[Link], timeout: float) -> None:
-    """Block up to ``timeout`` wall seconds until some link has data (or return at once)."""
-    fds = [fd for fd in (link.fileno() for link in links) if fd is not None]
-    if fds:
-        select.select(fds, [], [], timeout)
+def wait_readable(links: Iterable[Link], timeout: float) -> list[Link]:
+    """Block up to ``timeout`` wall seconds until some link has data; the links worth reading.
+
+    A UDP link is worth reading only when its socket is readable; any other kind (TCP, serial)
+    always, since pymavlink may hold frames of an earlier read in its own buffer."""
+    links = list(links)
+    by_fd = {fd: link for link in links if (fd := link.fileno()) is not None}
+    ready = select.select(list(by_fd), [], [], timeout)[0] if by_fd else []
+    readable = {by_fd[fd] for fd in ready}
+    return [link for link in links if link in readable or not link.udp]

@@ -6,6 +6,7 @@ so with a sped-up mock every duration here is in the vehicle's seconds.
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass, field
 
@@ -44,6 +45,7 @@ class VehicleTracker:
     """The vehicle's current guided target from POSITION_TARGET_GLOBAL_INT: (lat, lon, altitude
     above home); the altitude is None when the frame is one we cannot relate to home (terrain)."""
     gas: list[GasSample] = field(default_factory=list)
+    """The latest readings, in the order of their time_boot_ms."""
     acks: dict[int, int] = field(default_factory=dict)
     """Latest COMMAND_ACK result per command id."""
     status_texts: list[str] = field(default_factory=list)
@@ -93,7 +95,11 @@ class VehicleTracker:
                     return
                 sample_s = msg.time_boot_ms / 1000.0
                 self.time_s = max(self.time_s or 0.0, sample_s)
-                self.gas.append(GasSample(sample_s, value, self.lat, self.lon))
+                sample = GasSample(sample_s, value, self.lat, self.lon)
+                if not self.gas or sample_s >= self.gas[-1].time_s:
+                    self.gas.append(sample)
+                else:  # a reordered datagram: kept in time order, which gas_since relies on
+                    bisect.insort(self.gas, sample, key=lambda g: g.time_s)
                 del self.gas[:-1024]
         elif kind == "SYS_STATUS":
             self.battery_remaining = msg.battery_remaining if msg.battery_remaining >= 0 else None
@@ -130,7 +136,14 @@ class VehicleTracker:
         return self.lat is not None
 
     def gas_since(self, time_s: float) -> list[float]:
-        return [s.value for s in self.gas if s.time_s >= time_s]
+        """The readings from ``time_s`` on, oldest first (read from the newest end: it is called often)."""
+        out = []
+        for s in reversed(self.gas):
+            if s.time_s < time_s:
+                break
+            out.append(s.value)
+        out.reverse()
+        return out
 
     def gas_samples_since(self, time_s: float) -> list[GasSample]:
         """The readings from ``time_s`` on that came with a position (for the flight-path samples)."""
