@@ -105,7 +105,9 @@ def mock_vehicles(
     """sitl_mock vehicles in a child process, each listening on a port it chooses and prints.
 
     A child process, not a thread: the vehicles' physics then has a core of its own, and the
-    ground station talks to them exactly as to any other MAVLink vehicles.
+    ground station talks to them exactly as to any other MAVLink vehicles. Its stdin is a pipe that
+    this process never writes to (``--exit-with-stdin``): the kernel closes it however the planner
+    ends, SIGKILL included, and the vehicles stop at its end of file.
     """
     args = [
         sys.executable,
@@ -123,6 +125,7 @@ def mock_vehicles(
         "udpin:127.0.0.1:0",
         "--gas-name",
         mission.flight.gas_message,
+        "--exit-with-stdin",
     ]
     env = None
     if signing_key is not None:
@@ -130,10 +133,11 @@ def mock_vehicles(
         env = {**os.environ, MOCK_KEY_ENV: signing_key.secret.hex()}
     # stderr goes to a file, not a pipe: a chatty child can never block on it
     with tempfile.TemporaryFile(mode="w+") as errors:
-        # its own session: a Ctrl-C at the terminal must not kill the vehicles the planner brings home
+        # its own session: a Ctrl-C at the terminal must not kill the vehicles the planner brings home;
+        # its stdin the lifeline: nothing is written to it, and its end of file means the planner is gone
         child = subprocess.Popen(
             args,
-            stdin=subprocess.DEVNULL,
+            stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             stderr=errors,
             text=True,
@@ -149,6 +153,9 @@ def mock_vehicles(
             except subprocess.TimeoutExpired:
                 child.kill()
                 child.wait()
+            finally:
+                if child.stdin is not None:
+                    child.stdin.close()
 
 
 def _read_ports(

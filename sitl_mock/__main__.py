@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 import threading
@@ -81,7 +82,30 @@ def _parser() -> argparse.ArgumentParser:
         help="MAVLink 2 signing: the key from this environment variable (64 hex characters; wins when set). "
         "Without either flag, the mission's [ground_station] key, if it names one",
     )
+    p.add_argument(
+        "--exit-with-stdin",
+        action="store_true",
+        help="stop when stdin reaches end of file: given a pipe from the parent, the vehicles end with it "
+        "however it ends (planner run starts them so)",
+    )
     return p
+
+
+EXIT_GRACE_S = 10.0
+"""After the lifeline's end of file, how long the vehicles get to stop before the process just exits."""
+
+
+def _lifeline(stop: threading.Event) -> None:
+    """Read stdin to its end (the kernel closes the parent's end of the pipe however the parent
+    dies), then stop the vehicles; exit outright if stopping them hangs."""
+    try:
+        while os.read(sys.stdin.fileno(), 4096):
+            pass
+    except (OSError, ValueError):
+        pass
+    stop.set()
+    if not threading.Event().wait(EXIT_GRACE_S):
+        os._exit(1)
 
 
 def _signing_key(args: argparse.Namespace, mission: Mission) -> SigningKey | None:
@@ -141,6 +165,8 @@ def main(argv: list[str] | None = None) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
+    if args.exit_with_stdin:
+        threading.Thread(target=_lifeline, args=(stop,), name="sitl-mock-lifeline", daemon=True).start()
     fleet.start()
     for sysid, v in fleet.vehicles.items():
         h, (east, north) = v.spec.home, v.spec.home_enu
