@@ -418,7 +418,70 @@ def _default_log_path(mission: Mission) -> Path:
     return Path("logs") / f"{time.strftime('%Y%m%dT%H%M%SZ', time.gmtime())}-{slug}.mcap"
 
 
+class _RunSigterm:
+    """SIGTERM over the whole of ``planner run``, beside ``fly``'s own handler (which, while the
+    mission flies, turns it into bringing the vehicles home). Before the flight it ends the command at
+    once: the ``with`` blocks stop the mock vehicles and finish the log. After the flight starts
+    (``fly`` has built its engine) it is only noted: when it lands while the vehicles are brought home
+    or the log is finished, that work goes on, and the command ends with status 143 once its children
+    have ended; one that lands just before ``fly`` takes over is raised at the first generation."""
+
+    def __init__(self) -> None:
+        self.seen = False
+        self.deferred = False
+        self._raised = False
+        self._previous: object = None
+
+    def __enter__(self) -> _RunSigterm:
+        import signal
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGTERM, self._handler)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        import signal
+
+        if self._previous is not None:
+            signal.signal(signal.SIGTERM, self._previous)  # type: ignore[arg-type]
+
+    def _handler(self, signum: int, frame: object) -> None:
+        from planner.field import Terminated
+
+        self.seen = True
+        if not self.deferred:
+            raise Terminated
+
+    def check(self) -> None:
+        """Called at every generation: a SIGTERM noted before ``fly``'s handler took over."""
+        from planner.field import Terminated
+
+        if self.seen and not self._raised:
+            self._raised = True
+            raise Terminated
+
+
 def _run(args: argparse.Namespace, mission: Mission) -> int:
+    from planner.field import Terminated
+
+    with _RunSigterm() as sigterm:
+        try:
+            code = _run_mission(args, mission, sigterm)
+        except Terminated:
+            print("planner run: terminated (SIGTERM) before the mission started", file=sys.stderr)
+            return 143
+    if sigterm.seen and code != 143:
+        print(
+            "planner run: terminated (SIGTERM) after the mission: the vehicles were brought home and "
+            "the log finished first",
+            file=sys.stderr,
+        )
+        return 143
+    return code
+
+
+def _run_mission(args: argparse.Namespace, mission: Mission, sigterm: _RunSigterm) -> int:
     import time
     from contextlib import nullcontext
 
@@ -451,11 +514,16 @@ def _run(args: argparse.Namespace, mission: Mission) -> int:
     engines = []
 
     def observe(g) -> None:  # type: ignore[no-untyped-def]
+        sigterm.check()
         engine = engines[0]
         fleet_lost = g.targets.robot_ids.__len__() - len(g.report.robot_ids)
         view.generation(
             g.targets.generation, g.search_time_s, len(g.report.robot_ids), fleet_lost, engine_summary(engine)
         )
+
+    def engine_hook(engine) -> None:  # type: ignore[no-untyped-def]
+        engines.append(engine)
+        sigterm.deferred = True  # fly's handler takes over; after it, a SIGTERM must not cut the homing
 
     try:
         with view:
@@ -482,7 +550,7 @@ def _run(args: argparse.Namespace, mission: Mission) -> int:
                         args.seed,
                         view.event,
                         observe,
-                        engines.append,
+                        engine_hook,
                         log=log,
                         signing_key=key,
                     )
