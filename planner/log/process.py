@@ -3,19 +3,33 @@
 Decoding, JSON and MCAP cost about 30 µs a frame; 50 sped-up mock vehicles send some 20,000 frames a
 second, and the ground station, one Python thread, cannot spend that and still keep up with its
 vehicles (measured: the paper's 50-vehicle mission failed to arm with the log written in-process).
-Here the ground station only appends each frame to a list; a thread ships the lists down a pipe to
-a writer process, which runs ``MissionLog``. The writer ignores Ctrl-C (the terminal sends it to
-the whole process group; the planner decides what a Ctrl-C means) and finishes the file when the
-planner closes the log or dies (end of file on the pipe), so even a SIGKILLed planner leaves a
-complete log but for what had not yet left it: a tenth of a second or so on a machine with a core
-to spare; on a starved one the writer falls seconds behind and a SIGKILL takes that backlog.
+Here the ground station only appends each frame to a list, and the tap that finds the list older
+than ``BATCH_S`` (or longer than ``BATCH_FRAMES``) writes it, pickled, into a pipe to a writer
+process, which runs ``MissionLog``; events, generations and the result are written at once (after
+the frames before them). The pipe is enlarged to ``PIPE_BYTES`` (1 MiB, Linux's default
+``pipe-max-size``: a few seconds of 16 sped-up vehicles' traffic), so a writer that falls behind
+on a starved machine leaves its backlog in the kernel, not in the planner: when the pipe is full
+the tap blocks until the writer has read some (backpressure slows the ground station briefly), and
+a writer that reads nothing for ``STALL_S`` is given up (the mission goes on without its log,
+with a warning). The planner thus never holds more than one batch (``BATCH_S``) of frames.
+
+The writer ignores Ctrl-C (the terminal sends it to the whole process group; the planner decides
+what a Ctrl-C means) and finishes the file when the planner closes the log or dies (end of file on
+the pipe): it reads what the pipe still holds first, so a SIGKILLed planner leaves a complete log
+but for the frames of its last batch and the result (measured beside two CPU hogs:
+benchmarks/log_crash_loss.py, docs/logging.md).
 """
 
 from __future__ import annotations
 
+import contextlib
+import fcntl
 import multiprocessing
-import queue
+import os
+import pickle
+import select
 import signal
+import struct
 import sys
 import threading
 import time
@@ -30,9 +44,29 @@ from planner.log.writer import FLUSH_S, LogError, MissionLog, generation_record,
 from planner.loop import Generation
 from planner.mission.schema import Mission
 
-BATCH_FRAMES = 200
-BATCH_S = 0.05
+BATCH_FRAMES = 2000
+BATCH_S = 0.1
+PIPE_BYTES = 1 << 20
+"""Asked for with F_SETPIPE_SZ, capped at /proc/sys/fs/pipe-max-size (1 MiB by default)."""
+STALL_S = 10.0
+"""A writer that takes no bytes off a full pipe for this long is given up."""
 CLOSE_TIMEOUT_S = 60.0
+_HEADER = struct.Struct("<I")
+
+
+def _enlarge(fd: int) -> int:
+    """Make the pipe behind ``fd`` hold up to PIPE_BYTES (as much as the system allows); its size."""
+    try:
+        with open("/proc/sys/fs/pipe-max-size") as f:
+            size = min(PIPE_BYTES, int(f.read()))
+    except (OSError, ValueError):
+        size = PIPE_BYTES
+    while size > 65536:
+        try:
+            return fcntl.fcntl(fd, fcntl.F_SETPIPE_SZ, size)
+        except OSError:  # EPERM past the user's pipe quota: a smaller pipe still helps
+            size //= 2
+    return fcntl.fcntl(fd, fcntl.F_GETPIPE_SZ)
 
 
 class LogProcess:
@@ -49,7 +83,10 @@ class LogProcess:
         except OSError as exc:
             raise LogError(f"{path}: cannot write the log ({exc.strerror or exc})") from None
         ctx = multiprocessing.get_context("spawn")
-        reader, self._conn = ctx.Pipe(duplex=False)
+        reader, self._conn = ctx.Pipe(duplex=False)  # the Connections carry the fds to the child
+        self._fd = self._conn.fileno()
+        self.pipe_bytes = _enlarge(self._fd)
+        os.set_blocking(self._fd, False)  # writes wait in select, bounded by STALL_S
         self._process = ctx.Process(
             target=_serve,
             args=(reader, path, mission, mission_text, info, flush_s),
@@ -58,9 +95,6 @@ class LogProcess:
         )
         self._process.start()
         reader.close()  # the child's end: when the planner's end closes, the child sees end of file
-        self._outbox: queue.SimpleQueue[Any] = queue.SimpleQueue()
-        self._feeder = threading.Thread(target=self._feed, name="planner-log-feeder", daemon=True)
-        self._feeder.start()
         self._batch: list[tuple[str, int, bytes, float]] = []
         self._shipped = time.monotonic()
         self._lock = threading.Lock()
@@ -71,21 +105,29 @@ class LogProcess:
     def pid(self) -> int | None:
         return self._process.pid
 
-    def _feed(self) -> None:
-        while True:
-            item = self._outbox.get()
-            if item is None:
-                return
+    def _write(self, item: tuple[Any, ...]) -> None:
+        """Into the pipe, now: when it is full, wait for the writer to make room (bounded)."""
+        if self.failed:
+            return
+        data = pickle.dumps(item, pickle.HIGHEST_PROTOCOL)
+        view = memoryview(_HEADER.pack(len(data)) + data)
+        while view:
             try:
-                self._conn.send(item)
-            except (OSError, ValueError) as exc:  # the writer died: the mission goes on without its log
+                view = view[os.write(self._fd, view) :]
+                continue
+            except BlockingIOError:
+                pass
+            except OSError as exc:  # the writer died: the mission goes on without its log
                 self.failed = f"the log writer stopped ({exc})"
+                return
+            if not select.select([], [self._fd], [], STALL_S)[1]:
+                self.failed = f"the log writer took nothing for {STALL_S:g} s: the rest is not logged"
                 return
 
     def _ship(self) -> None:
         if self._batch:
-            self._outbox.put(("frames", self._batch))
-            self._batch = []
+            batch, self._batch = self._batch, []
+            self._write(("frames", batch))
         self._shipped = time.monotonic()
 
     def tap(self, direction: str, sysid: int, frame: bytes, wall_s: float) -> None:
@@ -100,7 +142,7 @@ class LogProcess:
         with self._lock:
             if not self.closed:
                 self._ship()  # frames first: the log keeps the order things happened in
-                self._outbox.put(item)
+                self._write(item)
 
     def event(self, text: str) -> None:
         self._send(("event", text, time.time_ns()))
@@ -119,9 +161,7 @@ class LogProcess:
                 return
             self.closed = True
             self._ship()
-            self._outbox.put(None)
-        self._feeder.join(CLOSE_TIMEOUT_S)
-        self._conn.close()
+        self._conn.close()  # end of file: the writer reads the rest of the pipe and finishes the file
         self._process.join(CLOSE_TIMEOUT_S)
         if self._process.is_alive():
             self._process.terminate()
@@ -141,20 +181,51 @@ class LogProcess:
         self.close()
 
 
+class _Items:
+    """What comes down the pipe, item by item: length-prefixed pickles, read with a timeout."""
+
+    def __init__(self, fd: int) -> None:
+        self.fd = fd
+        self.buffer = bytearray()
+        self.eof = False
+
+    def next(self, timeout_s: float) -> tuple[Any, ...] | None:
+        """The next item; None after a quiet ``timeout_s``; EOFError once the planner's end is closed
+        and everything before it has been read (a half-written last item is dropped)."""
+        while True:
+            if len(self.buffer) >= _HEADER.size:
+                (size,) = _HEADER.unpack_from(self.buffer)
+                end = _HEADER.size + size
+                if len(self.buffer) >= end:
+                    item = pickle.loads(memoryview(self.buffer)[_HEADER.size : end])
+                    del self.buffer[:end]
+                    return item
+            if self.eof:
+                raise EOFError
+            if not select.select([self.fd], [], [], timeout_s)[0]:
+                return None
+            data = os.read(self.fd, PIPE_BYTES)
+            if data:
+                self.buffer += data
+            else:
+                self.eof = True
+
+
 def _serve(
     conn: Connection, path: Path, mission: Mission, mission_text: str, info: r.RunInfo, flush_s: float
 ) -> None:
     """The writer process: everything that comes down the pipe goes into the MCAP file."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    with MissionLog(path, mission, mission_text, info, flush_s=flush_s) as log:
+    items = _Items(conn.fileno())
+    with MissionLog(path, mission, mission_text, info, flush_s=flush_s) as log, contextlib.closing(conn):
         while True:
             try:
-                if not conn.poll(flush_s):
-                    log.flush()  # a quiet spell: what is pending goes to the OS
-                    continue
-                item = conn.recv()
+                item = items.next(flush_s)
             except (EOFError, OSError):
-                return  # the planner closed the log or died: finish the file
+                return  # the planner closed the log or died, and the pipe is empty: finish the file
+            if item is None:
+                log.flush()  # a quiet spell: what is pending goes to the OS
+                continue
             kind = item[0]
             if kind == "frames":
                 for direction, sysid, frame, wall_s in item[1]:
