@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import select
@@ -26,8 +27,35 @@ def _children(pid: int) -> list[int]:
         return [int(p) for p in f.read().split()]
 
 
+def _pidfds(pids: list[int]) -> dict[int, int]:
+    """pidfd -> pid, opened while the processes are known to be the planner's children."""
+    fds = {}
+    for pid in pids:
+        with contextlib.suppress(ProcessLookupError):
+            fds[os.pidfd_open(pid)] = pid
+    return fds
+
+
+def _still_alive(fds: dict[int, int], timeout_s: float) -> list[str]:
+    """Wait (bounded, on the pidfds) until every process has ended; the command lines of the rest.
+    Closes the pidfds."""
+    waiting = dict(fds)
+    deadline = time.monotonic() + timeout_s
+    try:
+        while waiting and time.monotonic() < deadline:
+            ready, _, _ = select.select(list(waiting), [], [], max(0.0, deadline - time.monotonic()))
+            for fd in ready:
+                os.close(fd)
+                del waiting[fd]
+        return [_cmdline(pid) or str(pid) for pid in waiting.values()]
+    finally:
+        for fd in waiting:
+            os.close(fd)
+
+
 def _end(pid: int) -> None:
-    """Stop a process this test started (the mock vehicles its killed planner can no longer stop)."""
+    """Cleanup guard: stop a process this test started, should it have outlived its planner (the
+    tests assert that none does: the mock vehicles and the log writer end with the planner)."""
     try:
         fd = os.pidfd_open(pid)
     except ProcessLookupError:
@@ -90,16 +118,15 @@ def _killed_run(log_path: Path, kill_writer: bool) -> None:
         others = _children(child.pid)  # the mock vehicles, the log writer, multiprocessing's tracker
         writers = [p for p in others if "spawn_main" in _cmdline(p)]
         assert len(writers) == 1, [_cmdline(p) for p in others]
+        assert any("sitl_mock" in _cmdline(p) for p in others), [_cmdline(p) for p in others]
+        fds = _pidfds(others)
         if kill_writer:  # the whole ground station at once, as a power cut would
             os.kill(writers[0], signal.SIGKILL)
         child.send_signal(signal.SIGKILL)
         child.wait(timeout=30)
-        if not kill_writer:  # the writer sees the pipe close and finishes the file (bounded wait)
-            fd = os.pidfd_open(writers[0])
-            try:
-                assert select.select([fd], [], [], 30.0)[0], "the log writer did not finish"
-            finally:
-                os.close(fd)
+        # nothing outlives the planner: the writer sees its pipe close and finishes the file, the
+        # mock vehicles see their stdin close and stop (bounded wait)
+        assert _still_alive(fds, 30.0) == []
     finally:
         child.kill()
         child.wait(timeout=30)
@@ -164,3 +191,115 @@ def test_ctrl_c_finishes_the_log_with_its_summary(tmp_path, signal_mid_run):
     assert replay.returncode == 0, replay.stderr
     data = json.loads(replay.stdout)
     assert data["complete"] and data["stopped_by"] == "interrupted" and data["verify"]["ok"]
+
+
+def _run_until(
+    log_path: Path, seed: int, line_prefix: str, *options: str
+) -> tuple[subprocess.Popen[str], list[int]]:
+    """`planner run --log` started and read until it prints a line starting with ``line_prefix``;
+    the process and its children (the mock vehicles, the log writer, multiprocessing's tracker)."""
+    run = ["run", str(SITE), "--seed", str(seed), "--log", str(log_path), *options]
+    child = subprocess.Popen(
+        [sys.executable, "-m", "planner.cli", *run],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+    )
+    assert child.stderr is not None
+    for line in child.stderr:
+        if line.startswith(line_prefix):
+            return child, _children(child.pid)
+    child.wait(timeout=30)
+    pytest.fail(f"planner run never printed {line_prefix!r} (exit status {child.returncode})")
+
+
+def _signalled_run(log_path: Path, seed: int, line_prefix: str, sig: int) -> tuple[int, str]:
+    """`planner run` sent ``sig`` when it prints ``line_prefix``; its exit status and the rest of its
+    stderr, once every process it started has ended by itself (asserted, bounded)."""
+    child, others = _run_until(log_path, seed, line_prefix)
+    try:
+        assert any("sitl_mock" in _cmdline(p) for p in others), [_cmdline(p) for p in others]
+        fds = _pidfds(others)
+        child.send_signal(sig)
+        _, rest = child.communicate(timeout=120)
+        assert _still_alive(fds, 30.0) == []
+    finally:
+        child.kill()
+        child.wait(timeout=30)
+        for pid in others:
+            _end(pid)
+    return child.returncode, rest
+
+
+def test_sigterm_mid_mission_brings_the_mock_vehicles_home_and_ends_every_child(tmp_path):
+    log_path = tmp_path / "terminated.mcap"
+    status, rest = _signalled_run(log_path, 2, "generation 10,", signal.SIGTERM)
+    assert status == 143, rest[-2000:]
+    assert "returning 16 vehicle(s) to launch" in rest
+    log = read_log(log_path)
+    assert not log.truncated and log.indexed, log.problem
+    assert log.result is not None and log.result["stopped_by"] == "terminated"
+
+
+def test_sigterm_while_the_vehicles_are_brought_home_lets_them_land_then_ends_with_143(tmp_path):
+    """Once the mission is over fly's SIGTERM handler is gone; planner run's own one notes the
+    signal, so the homing goes on, the log is finished and every child ends."""
+    log_path = tmp_path / "terminated-homing.mcap"
+    status, rest = _signalled_run(log_path, 3, "returning 16 vehicle(s) to launch", signal.SIGTERM)
+    assert status == 143, rest[-2000:]
+    assert "terminated (SIGTERM) after the mission" in rest
+    log = read_log(log_path)
+    assert not log.truncated and log.indexed, log.problem
+    assert log.result is not None and log.result["stopped_by"] != "terminated"
+    assert log.result["vehicles_lost"] == [] and any("Disarming motors" in e for e in log.events)
+
+
+def _hogs(count: int) -> list[subprocess.Popen[bytes]]:
+    return [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(count)]
+
+
+def test_beside_two_cpu_hogs_a_sigkilled_planner_loses_no_generation_it_had_completed(tmp_path):
+    """What the planner hands to the log is in the kernel (the pipe to the writer) at once for a
+    generation and within BATCH_S for frames, so a writer that lags on a starved machine still
+    logs all of it after the planner's death. The planner prints generation 10 after handing its
+    record to the log and is killed after that line: the log must hold generations 0 to 10 (stricter
+    than "all but the last second"), and the frames up to the record's time. (Generation 10: the
+    first the live view prints, and one a starved mission of this site always reaches.)"""
+    log_path = tmp_path / "starved.mcap"
+    hogs = _hogs(2)
+    try:
+        # speed-up 40, not the site's 100: beside the hogs (and whatever else shares the machine) the
+        # mock vehicles at 100 can miss their gas readings and end the mission before generation 10
+        child, others = _run_until(log_path, 2, "generation 10,", "--speedup", "40")
+        try:
+            fds = _pidfds(others)
+            child.send_signal(signal.SIGKILL)
+            child.wait(timeout=30)
+            assert _still_alive(fds, 60.0) == []  # the writer too, backlog and all
+        finally:
+            child.kill()
+            child.wait(timeout=30)
+            for pid in others:
+                _end(pid)
+    finally:
+        for hog in hogs:
+            hog.kill()
+            hog.wait(timeout=10)
+    out = tmp_path / "recovered.mcap"
+    rec = _planner("log", "recover", str(log_path), str(out))
+    assert rec.returncode == 0, rec.stderr
+    recovered = read_log(out)
+    numbers = [g.generation for g in recovered.generations]
+    assert numbers[:11] == list(range(11)), numbers
+    with out.open("rb") as f:
+        stamps = {topic: 0 for topic in ("frame", "generation 10")}
+        for _, channel, message in make_reader(f).iter_messages():
+            if channel.topic.endswith(("/mavlink/in", "/mavlink/out")):
+                stamps["frame"] = max(stamps["frame"], message.log_time)
+            elif channel.topic == "/planner/generation" and json.loads(message.data)["generation"] == 10:
+                stamps["generation 10"] = message.log_time
+    assert stamps["generation 10"] and stamps["frame"] >= stamps["generation 10"] - 1_000_000_000, stamps
+    replay = _planner("replay", str(out), "--json", "--verify")
+    assert replay.returncode == 0, replay.stderr
+    assert json.loads(replay.stdout)["verify"]["ok"]
