@@ -1,6 +1,6 @@
 """How many seconds of exchanges a SIGKILL of `planner run` takes from its flight log, on a starved machine.
 
-    python benchmarks/log_crash_loss.py [--kills 5] [--hogs 2] [--at 30] [--seed 2] [--tree DIR]
+    python benchmarks/log_crash_loss.py [--kills 5] [--hogs 2] [--at 30] [--seed 2] [--speedup X] [--tree DIR]
 
 Starts HOGS busy loops (`python3 -c 'while True: pass'`), then, KILLS times: flies the closed-loop
 test site (16 mock vehicles at speed-up 100) with `planner run --log`, SIGKILLs the planner when it
@@ -75,11 +75,14 @@ def _kill(pids: list[int]) -> None:
     _wait_gone(pids, 10.0)
 
 
-def one_kill(tree: Path, at: int, seed: int, tmp: Path, k: int) -> dict[str, float | int | bool]:
+def one_kill(
+    tree: Path, at: int, seed: int, speedup: str | None, tmp: Path, k: int
+) -> dict[str, float | int | bool] | None:
     log_path = tmp / f"killed-{k}.mcap"
     env = {**os.environ, "PYTHONPATH": str(tree)}
     child = subprocess.Popen(
-        [sys.executable, "-m", "planner.cli", "run", str(SITE), "--seed", str(seed), "--log", str(log_path)],
+        [sys.executable, "-m", "planner.cli", "run", str(SITE), "--seed", str(seed), "--log", str(log_path)]
+        + (["--speedup", speedup] if speedup else []),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         text=True,
@@ -93,7 +96,7 @@ def one_kill(tree: Path, at: int, seed: int, tmp: Path, k: int) -> dict[str, flo
             if line.startswith(f"generation {at},"):
                 break
         else:
-            raise SystemExit(f"the mission never reached generation {at}")
+            return None  # ended before generation AT (a starved mock can miss its gas readings)
         others = _children(child.pid)  # the mock vehicles, the log writer, multiprocessing's tracker
         writers = [p for p in others if "spawn_main" in _cmdline(p)]
         killed_at = time.time()
@@ -130,17 +133,25 @@ def main() -> None:
     parser.add_argument("--hogs", type=int, default=2)
     parser.add_argument("--at", type=int, default=30, help="kill when the planner prints this generation")
     parser.add_argument("--seed", type=int, default=2, help="planner run --seed (2: a long mission)")
+    parser.add_argument("--speedup", help="planner run --speedup (default: the site's 100)")
     parser.add_argument("--tree", type=Path, default=ROOT, help="the checkout whose planner flies")
     args = parser.parse_args()
     hogs = [subprocess.Popen(["python3", "-c", "while True: pass"]) for _ in range(args.hogs)]
     losses = []
     try:
         with tempfile.TemporaryDirectory() as tmp:
-            for k in range(args.kills):
-                r = one_kill(args.tree.resolve(), args.at, args.seed, Path(tmp), k)
+            for k in range(2 * args.kills):
+                if len(losses) == args.kills:
+                    break
+                r = one_kill(args.tree.resolve(), args.at, args.seed, args.speedup, Path(tmp), k)
+                if r is None:
+                    print(
+                        f"run {k + 1}: the mission ended before generation {args.at}: not counted", flush=True
+                    )
+                    continue
                 losses.append(r["lost_s"])
                 print(
-                    f"kill {k + 1}: {r['lost_s']:.2f} s of exchanges lost, {r['generations']} generations "
+                    f"run {k + 1}: {r['lost_s']:.2f} s of exchanges lost, {r['generations']} generations "
                     f"in the log, {'truncated' if r['truncated'] else 'finished by the writer'}; the "
                     f"log writer ended {r['children_end_s']:.2f} s after the kill"
                     + (
