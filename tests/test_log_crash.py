@@ -194,10 +194,11 @@ def test_ctrl_c_finishes_the_log_with_its_summary(tmp_path, signal_mid_run):
 
 
 def _run_until(
-    log_path: Path, seed: int, line_prefix: str, *options: str
-) -> tuple[subprocess.Popen[str], list[int]]:
+    log_path: Path, seed: int, line_prefix: str, *options: str, retry: bool = False
+) -> tuple[subprocess.Popen[str], list[int]] | None:
     """`planner run --log` started and read until it prints a line starting with ``line_prefix``;
-    the process and its children (the mock vehicles, the log writer, multiprocessing's tracker)."""
+    the process and its children (the mock vehicles, the log writer, multiprocessing's tracker).
+    With ``retry``, None if the mission ended before that line instead of failing."""
     run = ["run", str(SITE), "--seed", str(seed), "--log", str(log_path), *options]
     child = subprocess.Popen(
         [sys.executable, "-m", "planner.cli", *run],
@@ -211,13 +212,17 @@ def _run_until(
         if line.startswith(line_prefix):
             return child, _children(child.pid)
     child.wait(timeout=30)
-    pytest.fail(f"planner run never printed {line_prefix!r} (exit status {child.returncode})")
+    if not retry:
+        pytest.fail(f"planner run never printed {line_prefix!r} (exit status {child.returncode})")
+    return None
 
 
 def _signalled_run(log_path: Path, seed: int, line_prefix: str, sig: int) -> tuple[int, str]:
     """`planner run` sent ``sig`` when it prints ``line_prefix``; its exit status and the rest of its
     stderr, once every process it started has ended by itself (asserted, bounded)."""
-    child, others = _run_until(log_path, seed, line_prefix)
+    started = _run_until(log_path, seed, line_prefix)
+    assert started is not None
+    child, others = started
     try:
         assert any("sitl_mock" in _cmdline(p) for p in others), [_cmdline(p) for p in others]
         fds = _pidfds(others)
@@ -271,7 +276,15 @@ def test_beside_two_cpu_hogs_a_sigkilled_planner_loses_no_generation_it_had_comp
     try:
         # speed-up 40, not the site's 100: beside the hogs (and whatever else shares the machine) the
         # mock vehicles at 100 can miss their gas readings and end the mission before generation 10
-        child, others = _run_until(log_path, 2, "generation 10,", "--speedup", "40")
+        # mock vehicles at 100 can miss their gas readings and end the mission before generation 10;
+        # on a machine loaded beyond that even at 40, so up to three flights (bounded)
+        for _ in range(3):
+            started = _run_until(log_path, 2, "generation 10,", "--speedup", "40", retry=True)
+            if started is not None:
+                break
+        else:
+            pytest.fail("three starved missions ended before generation 10")
+        child, others = started
         try:
             fds = _pidfds(others)
             child.send_signal(signal.SIGKILL)
