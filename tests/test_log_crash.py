@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
+from planner.log import LogError
 from planner.log.reader import read_log
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -90,8 +91,11 @@ def _wait_for_generations(log_path: Path, count: int, timeout_s: float = 60.0) -
     planner on a loaded machine, and what a SIGKILL takes is what had not reached the file."""
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
-        if log_path.exists() and len(read_log(log_path).generations) >= count:
-            return
+        try:
+            if len(read_log(log_path).generations) >= count:
+                return
+        except LogError:  # not there yet, or the writer (a process still starting) has not begun it
+            pass
         time.sleep(0.1)  # polling the file: the condition is read from the file itself
     pytest.fail(f"the log on disk did not reach {count} generations in {timeout_s:g} s")
 
