@@ -86,15 +86,15 @@ def test_every_frame_sent_and_received_is_in_the_log_byte_for_byte(flown):
         # what the ground station sent = what the mock received: same count, same bytes, same order
         assert [data for _, data in out] == rec.received, sysid
         assert len(out) == rec.link.stats.received
-        # what the ground station received: every frame its link delivered (pymavlink's own count) ...
+        # what the ground station received: every frame its link delivered (the link's own count) ...
         got = [data for _, data in log.frames[r.frame_topic(sysid, "in")]]
-        conn = result.fleet.links[sysid].conn
-        assert len(got) == conn.mav_count and result.fleet.links[sysid].bad == 0, sysid
+        link = result.fleet.links[sysid]
+        assert len(got) == link.received and link.bad == 0, sysid
         # ... and those are the mock's frames, byte for byte and in order. A frame the mock sent and the
         # log lacks was lost before the ground station's socket (a full UDP buffer on a loaded machine:
-        # pymavlink counts it as a sequence gap) or sent after the link was closed (the tail).
+        # the link counts it as a sequence gap) or sent after the link was closed (the tail).
         skipped, tail = _subsequence(got, rec.sent)
-        assert skipped == conn.mav_loss, (sysid, skipped, conn.mav_loss)
+        assert skipped == link.sequence_gaps, (sysid, skipped, link.sequence_gaps)
         assert len(got) + skipped + tail == len(rec.sent) == rec.link.stats.sent
         assert skipped < len(got), (sysid, skipped, len(got))  # a loaded machine loses some, not most
         # MCAP sequence = MAVLink sequence, and the ground station's sequence numbers advance by one

@@ -50,6 +50,11 @@ class Link:
             raise LinkError(f"cannot open {connection!r}: {exc}") from None
         self.sent = 0
         self.bad = 0
+        self.received = 0
+        """Frames delivered (after signing and peer checks)."""
+        self.sequence_gaps = 0
+        """Frames missing between consecutive sequence numbers of one sender: lost on the way."""
+        self._last_seq: dict[tuple[int, int], int] = {}
         self.signed = signing_key is not None
         if signing_key is not None:
             signing.enable(self.conn.mav, signing_key, link_id)
@@ -90,10 +95,20 @@ class Link:
                     continue
                 if self.peer is not None:
                     self.peer.seen(msg)
+                self._count(msg)
                 if self.tap is not None:
                     self.tap("in", self.sysid, bytes(msg.get_msgbuf()), time.time())
                 out.append(msg)
         return out
+
+    def _count(self, msg: Message) -> None:
+        self.received += 1
+        key = (msg.get_srcSystem(), msg.get_srcComponent())
+        last = self._last_seq.get(key)
+        seq = msg.get_seq()
+        if last is not None:
+            self.sequence_gaps += (seq - last - 1) % 256
+        self._last_seq[key] = seq
 
     def _datagram(self) -> list[Message] | None:
         """The frames of one UDP datagram. A frame never spans datagrams, so a cut-off tail is dropped:
