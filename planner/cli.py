@@ -562,6 +562,14 @@ def _run_mission(args: argparse.Namespace, mission: Mission, sigterm: _RunSigter
         return 1
     data = result.to_dict(mission)
     print_sources(data)
+    achieved = data.get("achieved_speedup")
+    if mission.vehicles is None and achieved is not None and achieved < 0.8 * speedup:
+        print(
+            f"planner run: the mock vehicles ran at {achieved:.1f}x real time, not the {speedup:g}x asked "
+            "(the machine could not keep up); every duration is on the vehicles' own clock, so the "
+            "mission is the same, only longer in wall time",
+            file=sys.stderr,
+        )
     if args.result is not None:
         write_result(args.result, data)
     if result.stopped_by == "interrupted":
