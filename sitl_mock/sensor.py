@@ -73,9 +73,13 @@ class GasSensor:
         return self.field
 
     def true_concentration(self, east: float, north: float, now_s: float = 0.0) -> float:
+        """The field at ``now_s``; a field that only steps forward (the puff plume, shared by every
+        vehicle) is read at its current state when a vehicle's reading falls a little before it:
+        the fleet ticks vehicle after vehicle within one physics step, each at its own due times."""
         if self.field is None:
             return 0.0
-        return float(self.field.concentration(np.array([east, north]), now_s))
+        t = max(now_s, getattr(self.field, "time", now_s))
+        return float(self.field.concentration(np.array([east, north]), t))
 
     def read(self, east: float, north: float, now_s: float, lag_s: float) -> float:
         """The reported value at simulated time ``now_s`` (reads come in non-decreasing time)."""

@@ -41,7 +41,7 @@ def test_a_mission_with_the_mox_sensor_and_gps_error_completes_and_reports_path_
     assert isinstance(mock.plume, PuffField) == (plume == "puff")  # and its plume
     data = result.to_dict(mission)
     assert data["stopped_by"] != "error", events[-10:]
-    assert data["vehicles_lost"] == [] and data["generations"] >= 2
+    assert data["vehicles_lost"] == [] and data["generations"] >= 2, (data["stopped_by"], events[-10:])
     searched = [r for r in reports[1:] if r.path is not None]
     assert searched and all(len(r.path.readings) >= 16 * mission.flight.samples_per_nest for r in searched)
     for r in searched:
