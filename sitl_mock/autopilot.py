@@ -192,6 +192,8 @@ class Autopilot:
         """(sent, answered) simulated times of TIMESYNC requests a ground station answered, for the
         fleet's governor to take."""
         self._timesync_sent: deque[int] = deque(maxlen=max(1, config.timesync_memory))
+        self.last_timesync_s: float | None = None
+        """ts1 of the latest TIMESYNC request sent, in seconds (``round_trips`` uses the same value)."""
         self._steps = 0
         self.params = self._make_params()
         self._outbox: list[Message] = []
@@ -321,6 +323,7 @@ class Autopilot:
         if now >= self._next_timesync - 1e-6:
             ts1 = round(now * 1e9)
             self._timesync_sent.append(ts1)
+            self.last_timesync_s = ts1 * 1e-9
             out.append(mavlink2.MAVLink_timesync_message(0, ts1))
             self._next_timesync = _next(self._capped(self.config.timesync_period_s), phase, now)
         for msg_id, due in self._due.items():

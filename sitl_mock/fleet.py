@@ -90,6 +90,8 @@ class Vehicle:
         self.autopilot = autopilot
         self.link = link
         self.killed = False
+        self.timesync_wall: dict[float, float] = {}
+        """Wall time each recent TIMESYNC request left, by its ts1 in seconds (for the governor)."""
 
 
 def spread_homes(centre: tuple[float, float], count: int, spacing: float) -> list[tuple[float, float]]:
@@ -123,6 +125,8 @@ class Fleet:
         self._wall = wall
         self.clock = SimClock(config.speedup, wall)
         self.governor = Governor(config.speedup)
+        self._arrived_wall = 0.0
+        """Wall time the datagrams being handled were read (when select returned)."""
         self.warning: str | None = None
         """The one line printed on stderr the first time the fleet could not keep up, if it was."""
         self.stats = LoopStats()
@@ -213,7 +217,7 @@ class Fleet:
             self.stats.busy_s += wall() - start
             timeout = min(0.02, max(0.0005, dt_sim / self.clock.speedup))
             events = self._selector.select(timeout)
-            start = wall()
+            start = self._arrived_wall = wall()
             with self._lock:
                 now = self.clock.now_s
                 for key, _ in events:
@@ -257,6 +261,7 @@ class Fleet:
         ap, link = v.autopilot, v.link
         for msg in link.release(t):
             self._handle(v, msg, t)
+        request = ap.last_timesync_s
         due = ap.next_due
         while due < t - 1e-9:
             due = max(due, ap.clock_s)
@@ -266,6 +271,10 @@ class Fleet:
                 break  # nothing further before t (defensive: tick always moves next_due on)
             due = after
         link.send(ap.tick(t), t)
+        if ap.last_timesync_s != request:
+            v.timesync_wall[ap.last_timesync_s] = self._wall()
+            if len(v.timesync_wall) > 16:
+                del v.timesync_wall[next(iter(v.timesync_wall))]
 
     def _check_pace(self) -> None:
         """One line on stderr, once, when the CPU cannot give the speed-up asked for."""
@@ -280,12 +289,21 @@ class Fleet:
             print(self.warning, file=sys.stderr, flush=True)
 
     def _govern(self, v: Vehicle) -> None:
-        """Feed the governor the vehicle's answered TIMESYNC round trips, less the injected delay."""
+        """Feed the governor the vehicle's answered TIMESYNC round trips, less the injected delay.
+
+        A round trip is timed on the wall clock, from the request leaving to the answer's datagram
+        being read, and scaled by the speed-up: the time a request waited for its due step to be
+        computed is the mock's own discretisation, not the ground station being behind."""
         trips = v.autopilot.round_trips
         if self.config.govern:
             delay = 2 * v.link.faults.delay_s  # injected latency is not a ground station behind
             for sent, answered in trips:
-                self.governor.add(sent, max(sent, answered - delay))
+                left = v.timesync_wall.pop(sent, None)
+                if left is None:  # answered from the delay queue, or an unknown request: sim time
+                    self.governor.add(sent, max(sent, answered - delay))
+                    continue
+                trip_s = max(0.0, self._arrived_wall - left) * self.clock.speedup
+                self.governor.add(sent, sent + max(0.0, trip_s - delay))
             if self.governor.speedup != self.clock.speedup:
                 self.clock.set_speedup(self.governor.speedup)
         trips.clear()
