@@ -76,8 +76,10 @@ class AutopilotConfig:
     stream_phase: float = 0.0
     """Where in each interval this vehicle's periodic messages fall, a fraction in [0, 1): a fleet
     spreads its vehicles so they do not all send in the same loop iteration."""
-    timesync_period_s: float = 1.0
-    """TIMESYNC requests (ArduPilot: every 10 s); the answers feed the fleet's speed-up governor."""
+    timesync_period_s: float = 5.0
+    """TIMESYNC requests (ArduPilot: every 10 s); the answers feed the fleet's speed-up governor.
+    Every 5 s: a 50-vehicle fleet still gets ten round trips a simulated second, while the requests
+    and answers cost an eighth of the frames they cost at 1 s (each is logged twice)."""
     timesync_memory: int = 8
     """How many of its latest TIMESYNC requests a vehicle remembers: only answers to those count."""
     copter: CopterConfig = field(default_factory=CopterConfig)

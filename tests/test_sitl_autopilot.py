@@ -149,7 +149,7 @@ def test_only_heartbeat_statustext_timesync_home_and_gas_without_a_request() -> 
     }
     assert 29 <= len(sim.of("HEARTBEAT")) <= 31
     assert len(sim.of("HOME_POSITION")) == 1
-    assert 29 <= len(sim.of("TIMESYNC")) <= 31  # every simulated second, for the governor
+    assert 5 <= len(sim.of("TIMESYNC")) <= 7  # every 5 simulated seconds, for the governor
     hb = sim.of("HEARTBEAT")[-1]
     assert (hb.type, hb.autopilot, hb.base_mode, hb.mavlink_version) == (2, 3, 81, 3)
 

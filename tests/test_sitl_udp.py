@@ -670,7 +670,7 @@ def answer_timesyncs(gcs: mavutil.mavfile, fleet: Fleet, sim_seconds: float, lat
 def test_round_trips_govern_the_speedup_and_no_answers_change_nothing() -> None:
     for late in (False, True):
         gcs = gcs_listening()
-        fleet = make_fleet(f"udpout:127.0.0.1:{gcs_port(gcs)}", speedup=20.0)
+        fleet = make_fleet(f"udpout:127.0.0.1:{gcs_port(gcs)}", speedup=20.0, timesync_period_s=1.0)
         try:
             with fleet:
                 wait_booted(gcs)
