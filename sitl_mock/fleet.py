@@ -43,7 +43,8 @@ class FleetConfig:
     max_wall_rate_hz: float = 0.0
     """Cap on each periodic message per vehicle in wall-clock terms, 0 (the default): no cap. A cap
     makes the telemetry rates in simulated time depend on the speed-up, so a mission behaves
-    differently on the vehicles' clock at different speed-ups; it is for benchmarks only."""
+    differently on the vehicles' clock at different speed-ups; it is for benchmarks, and for tests
+    that run the mock in the ground station's own process (one GIL for both), only."""
     seed: int = 0
     autopilot: AutopilotConfig = field(default_factory=AutopilotConfig)
     max_work_wall_s: float = 0.03

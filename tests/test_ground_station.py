@@ -138,7 +138,11 @@ def test_paper_four_source_mission_with_fifty_mock_vehicles():
 
     mission = load_mission(ROOT / "missions" / "paper-4-sources.toml")
     mission = dataclasses.replace(mission, stop=dataclasses.replace(mission.stop, stall_generations=30))
-    fleet = fleet_from_mission(mission, 50, FleetConfig(speedup=100, seed=4), connect="udpin:127.0.0.1:0")
+    # The mock shares this process (and its GIL) with the ground station: the old 50 Hz wall-clock
+    # cap and no governor keep the test near its half minute. The mock's own rates, governed, are
+    # flown by the determinism test above and by tests/test_busy_machine.py.
+    quick = FleetConfig(speedup=100, seed=4, max_wall_rate_hz=50.0, govern=False)
+    fleet = fleet_from_mission(mission, 50, quick, connect="udpin:127.0.0.1:0")
     fleet.start()
     try:
         result = fly(mission, links_to(fleet, 50), seed=4, events=lambda text: None)

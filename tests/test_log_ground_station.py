@@ -54,9 +54,11 @@ class Recorder:
 def flown(tmp_path_factory):
     """One logged mission of the closed-loop test site against 16 mock vehicles (about 15 s)."""
     mission = load_mission(SITE)
-    mock = fleet_from_mission(
-        mission, mission.swarm.robots, FleetConfig(speedup=100, seed=SEED), connect="udpin:127.0.0.1:0"
-    )
+    # the mock shares this process (and its GIL) with the ground station and an in-process log: the
+    # old 50 Hz wall-clock cap and no governor keep this near its old quarter minute (what is tested
+    # here is the log, not the pace)
+    quick = FleetConfig(speedup=100, seed=SEED, max_wall_rate_hz=50.0, govern=False)
+    mock = fleet_from_mission(mission, mission.swarm.robots, quick, connect="udpin:127.0.0.1:0")
     recorders = {s: Recorder(v.link) for s, v in mock.vehicles.items()}
     mock.start()
     path = tmp_path_factory.mktemp("flight") / "mission.mcap"
