@@ -554,7 +554,7 @@ def test_timesync_is_answered_with_the_vehicle_clock() -> None:
 
 
 def test_answers_to_its_own_timesync_requests_give_round_trips_once_each() -> None:
-    sim = Sim(make(timesync_memory=8))
+    sim = Sim(make(timesync_memory=8, timesync_period_s=1.0))
     sim.run(12.0)
     sent = [m.ts1 for m in sim.of("TIMESYNC")]
     assert sent[:3] == [100_000_000, 1_000_000_000, 2_000_000_000] and len(sent) == 13

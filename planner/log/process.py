@@ -33,6 +33,7 @@ import struct
 import sys
 import threading
 import time
+from collections.abc import Iterator
 from multiprocessing.connection import Connection
 from pathlib import Path
 from types import TracebackType
@@ -52,6 +53,20 @@ STALL_S = 10.0
 """A writer that takes no bytes off a full pipe for this long is given up."""
 CLOSE_TIMEOUT_S = 60.0
 _HEADER = struct.Struct("<I")
+
+
+@contextlib.contextmanager
+def _signals_held() -> Iterator[None]:
+    """SIGINT and SIGTERM wait (pending, not lost) until the block ends; only the main thread can."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    held = {signal.SIGINT, signal.SIGTERM}
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, held)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
 def _enlarge(fd: int) -> int:
@@ -106,23 +121,27 @@ class LogProcess:
         return self._process.pid
 
     def _write(self, item: tuple[Any, ...]) -> None:
-        """Into the pipe, now: when it is full, wait for the writer to make room (bounded)."""
+        """Into the pipe, now: when it is full, wait for the writer to make room (bounded).
+
+        Ctrl-C and SIGTERM are held (blocked, then delivered) while a record is written: a record
+        torn by a KeyboardInterrupt would make the writer drop everything after it, the result too."""
         if self.failed:
             return
         data = pickle.dumps(item, pickle.HIGHEST_PROTOCOL)
         view = memoryview(_HEADER.pack(len(data)) + data)
-        while view:
-            try:
-                view = view[os.write(self._fd, view) :]
-                continue
-            except BlockingIOError:
-                pass
-            except OSError as exc:  # the writer died: the mission goes on without its log
-                self.failed = f"the log writer stopped ({exc})"
-                return
-            if not select.select([], [self._fd], [], STALL_S)[1]:
-                self.failed = f"the log writer took nothing for {STALL_S:g} s: the rest is not logged"
-                return
+        with _signals_held():
+            while view:
+                try:
+                    view = view[os.write(self._fd, view) :]
+                    continue
+                except BlockingIOError:
+                    pass
+                except OSError as exc:  # the writer died: the mission goes on without its log
+                    self.failed = f"the log writer stopped ({exc})"
+                    return
+                if not select.select([], [self._fd], [], STALL_S)[1]:
+                    self.failed = f"the log writer took nothing for {STALL_S:g} s: the rest is not logged"
+                    return
 
     def _ship(self) -> None:
         if self._batch:
