@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+from planner.fleets.leg import RESEND_S
 from planner.mavlink import protocol
 from planner.mavlink.clock import FleetClock
 from planner.mavlink.vehicle import VehicleTracker
@@ -23,7 +24,6 @@ SYS_STATUS every 5 s) is asked for again: a lost
 SET_MESSAGE_INTERVAL would otherwise leave a vehicle without target confirmations."""
 RETIRING_MODES = (protocol.RTL, protocol.LAND)
 """Modes a vehicle takes by itself (battery or radio failsafe, a pilot) that take it out of the search."""
-RESEND_S = 1.0
 
 
 def mode_name(custom_mode: int | None) -> str:
