@@ -77,13 +77,7 @@ def build_parser() -> argparse.ArgumentParser:
     simulate.add_argument(
         "--jobs", type=_int_at_least(1), default=os.cpu_count() or 1, help="worker processes (all cores)"
     )
-    simulate.add_argument(
-        "--stop",
-        choices=["requirement", "mission"],
-        default="requirement",
-        help="stop each trial when the requirement is met (the paper's rule, default) or only by the "
-        "mission's own stop rules (budget, stall), scoring what it declared at the end",
-    )
+    _add_stop_option(simulate)
     simulate.add_argument(
         "--scheduler", metavar="ADDRESS", help="run the trials on this Dask cluster (tcp://host:8786)"
     )
@@ -182,6 +176,16 @@ def _signing_key(args: argparse.Namespace, mission: Mission) -> tuple[bool, Sign
         return False, None
 
 
+def _add_stop_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--stop",
+        choices=["requirement", "mission"],
+        default="requirement",
+        help="stop each trial when the requirement is met (the paper's rule, default) or only by the "
+        "mission's own [stop] rule (evidence or stall, and the budget), scoring what it declared at the end",
+    )
+
+
 def _add_executor_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--trials", type=_int_at_least(1), default=100, help="trials per cell (100)")
     parser.add_argument("--seed", type=_int_at_least(0), default=1, help="seed of the trials' streams (1)")
@@ -228,6 +232,13 @@ def _add_experiment(commands) -> None:  # type: ignore[no-untyped-def]
     )
     layouts.add_argument("--layouts", type=_int_at_least(1), default=20, help="number of layouts (20)")
     _add_executor_options(layouts)
+    _add_stop_option(layouts)
+    layouts.add_argument(
+        "--algorithm",
+        action="append",
+        choices=list(ENGINES),
+        help="run only this engine (repeatable; default: every engine)",
+    )
     layouts.add_argument("--out", type=Path, default=Path("docs/results.md"), help="docs/results.md")
     layouts.add_argument("--note", default="", help="a sentence added to the section (e.g. why fewer trials)")
     layouts.set_defaults(handler=_experiment_layouts, needs_mission=False)
@@ -254,6 +265,7 @@ def _add_sweep(commands) -> None:  # type: ignore[no-untyped-def]
         "its values: 3..8, 2..6:0.5 or 4,6,9; once or twice",
     )
     _add_executor_options(sweep)
+    _add_stop_option(sweep)
     sweep.add_argument("--algorithm", choices=list(ENGINES), help="override the mission's algorithm")
     sweep.add_argument("--out", type=Path, help="output folder (sweeps/<mission name>)")
     sweep.add_argument(
@@ -309,12 +321,22 @@ def _experiment_layouts(args: argparse.Namespace) -> int:
     from planner.experiments.commands import experiment_layouts
     from planner.experiments.executor import ExecutorError
 
-    command = getattr(args, "command_line", None) or _command(
-        args, f"planner experiment layouts --layouts {args.layouts}"
-    )
+    words = f"planner experiment layouts --layouts {args.layouts}"
+    words += "".join(f" --algorithm {a}" for a in args.algorithm or ())
+    words += " --stop mission" if args.stop == "mission" else ""
+    command = getattr(args, "command_line", None) or _command(args, words)
     try:
         done = experiment_layouts(
-            args.layouts, args.trials, args.seed, args.jobs, args.out, command, args.scheduler, args.note
+            args.layouts,
+            args.trials,
+            args.seed,
+            args.jobs,
+            args.out,
+            command,
+            args.scheduler,
+            args.note,
+            args.stop,
+            tuple(args.algorithm) if args.algorithm else None,
         )
     except ExecutorError as exc:
         print(f"planner experiment layouts: error: {exc}", file=sys.stderr)
@@ -352,6 +374,7 @@ def _sweep(args: argparse.Namespace, mission: Mission) -> int:
                 args.scheduler,
                 args.algorithm,
                 advance,
+                args.stop,
             )
     except (SweepError, ExecutorError) as exc:
         print(f"planner sweep: error: {exc}", file=sys.stderr)

@@ -13,12 +13,15 @@ from enum import StrEnum
 import numpy as np
 
 from planner.engine import AreaExhausted, ClassicalCSA, Targets
+from planner.engine.extended import coverage_cell
+from planner.evidence import Completion, SearchEvidence, territory_centres
 from planner.fleets.base import Fleet, FlightReport
 from planner.mission.schema import StopRules
 
 
 class StopReason(StrEnum):
     REQUIREMENT = "requirement met"
+    EVIDENCE = "done: area covered, every gas reading explained"
     BUDGET = "flight-time budget spent"
     STALL = "stalled: no new territory"
     MAX_GENERATIONS = "generation limit"
@@ -34,6 +37,8 @@ class Generation:
     targets: Targets
     report: FlightReport
     search_time_s: float
+    completion: Completion | None = None
+    """The evidence stop rule's view after this generation (engines that declare sources)."""
 
 
 @dataclass(frozen=True)
@@ -47,6 +52,10 @@ class MissionOutcome:
     distance_m: float
     """Total distance flown by all robots, deployment included."""
     samples: int
+    covered_time_s: float | None = None
+    """Search time at which every cell outside the territories had first been sampled."""
+    completion: Completion | None = None
+    """The evidence at the end (engines that declare sources)."""
 
 
 Requirement = Callable[[ClassicalCSA], bool]
@@ -63,9 +72,12 @@ def run_mission(
     """Fly the search until the requirement (benchmarks only), the budget or a stall rule ends it."""
     budget_s = stop.flight_time_budget_h * 3600.0
     search_time = deploy_time = distance = 0.0
+    covered_time: float | None = None
     last_progress, progress_mark = 0, _progress_mark(engine)
     reason = StopReason.MAX_GENERATIONS
     needed = robots_needed(engine)
+    evidence = evidence_for(engine, stop)
+    completion: Completion | None = None
     while engine.generation < stop.max_generations:
         if not engine.active_ids:
             reason = StopReason.NO_ROBOTS
@@ -92,8 +104,12 @@ def run_mission(
             deploy_time += report.elapsed_s
         else:
             search_time += report.elapsed_s
+        if evidence is not None:
+            completion = assess(evidence, engine, report)
+            if covered_time is None and completion.covered:
+                covered_time = search_time
         if observer is not None:
-            observer(Generation(targets, report, search_time))
+            observer(Generation(targets, report, search_time, completion))
         if engine.generation == 0:
             continue
         if requirement is not None and requirement(engine):
@@ -102,13 +118,49 @@ def run_mission(
         if search_time >= budget_s:
             reason = StopReason.BUDGET
             break
+        if stop.rule == "evidence" and completion is not None and completion.done:
+            reason = StopReason.EVIDENCE
+            break
         mark = _progress_mark(engine)
         if mark != progress_mark:
             progress_mark, last_progress = mark, engine.generation
         elif stop.stall_generations and engine.generation - last_progress >= stop.stall_generations:
             reason = StopReason.STALL
             break
-    return MissionOutcome(reason, engine.generation, search_time, deploy_time, distance, engine.samples)
+    return MissionOutcome(
+        reason,
+        engine.generation,
+        search_time,
+        deploy_time,
+        distance,
+        engine.samples,
+        covered_time,
+        completion,
+    )
+
+
+def evidence_for(engine: ClassicalCSA, stop: StopRules) -> SearchEvidence | None:
+    """The evidence tracker for engines that declare sources (None for the classical CSA)."""
+    if getattr(engine, "territories", None) is None:
+        return None
+    cfg = engine.config
+    return SearchEvidence(engine.area, stop.coverage_cell_m or coverage_cell(cfg), cfg.gas_threshold)
+
+
+def assess(evidence: SearchEvidence, engine: ClassicalCSA, report: FlightReport) -> Completion:
+    """Add the generation's readings to the evidence and judge it against the territories now.
+
+    Readings along the paths count only for an engine that uses them: a simulated fleet records
+    them only then, so the rule stops a simulated and a MAVLink mission at the same generation.
+    """
+    evidence.observe(report.positions, report.readings)
+    if report.path is not None and getattr(engine, "uses_path_readings", False):
+        evidence.observe(report.path.positions, report.path.readings)
+    return evidence.assess(
+        territory_centres(engine.territories),  # type: ignore[attr-defined]
+        engine.config.territory_side / 2,
+        getattr(engine, "visited", None),
+    )
 
 
 def robots_needed(engine: ClassicalCSA) -> int:

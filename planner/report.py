@@ -44,6 +44,10 @@ def print_summary(mission: str, seed: int, s: Summary) -> None:
     quartiles = s.search_time_quartiles_h
     spread = "" if quartiles is None else f" (quartiles {quartiles[0]:.3f}-{quartiles[1]:.3f} h)"
     table.add_row("median search time", _hours(s.median_search_time_h) + spread)
+    table.add_row("median found time", _hours(s.median_found_time_h) + " (the requirement first met)")
+    overrun = "-" if s.median_overrun is None else f"{s.median_overrun:.2f}"
+    table.add_row("median overrun", overrun + " (search time at the stop / found time)")
+    table.add_row("median coverage time", _hours(s.median_covered_time_h) + " (every free cell sampled)")
     error = s.mean_localisation_error_m
     table.add_row("mean localisation error", "-" if error is None else f"{error:.2f} m")
     table.add_row("mean distance flown", f"{s.mean_distance_m:.0f} m (all robots)")

@@ -124,7 +124,7 @@ def test_without_gas_robots_sweep_distinct_unsampled_cells():
     e.tell(t.robot_ids, t.positions, np.zeros(20))
     nxt = e.ask().positions
     assert len(np.unique(nxt, axis=0)) == 20  # one cell each
-    cells = np.floor(nxt / 3.0).astype(int)
+    cells = np.floor(nxt / 2.0).astype(int)  # cells of b/3 = 2 m
     assert not e.visited[cells[:, 1], cells[:, 0]].any()  # none of them sampled yet
     # nearest first: on average a robot's cell is closer than a random unsampled cell
     mean_random = np.linalg.norm(t.positions[:, None] - e._cell_centres[None], axis=-1).mean()
@@ -167,7 +167,7 @@ def test_global_best_variant_sends_everyone_around_one_best():
 
 
 def test_path_readings_improve_nests_and_cover_cells():
-    e = engine(seed=0, robots=3, extensions=ExtensionsConfig(path_readings=True))
+    e = engine(seed=0, robots=3, extensions=ExtensionsConfig(path_readings=True, coverage_cell=3.0))
     t = e.ask()
     e.tell(t.robot_ids, [[1.0, 1.0], [25.0, 25.0], [49.0, 49.0]], [0.0, 0.5, 0.0])
     e.observe_path(

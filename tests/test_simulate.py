@@ -98,10 +98,22 @@ def test_a_trial_that_never_meets_the_requirement_is_a_failure(paper4):
 
 
 def test_mission_stop_mode_uses_the_stall_rule_and_scores_the_end(paper4):
-    stalling = dataclasses.replace(paper4, stop=StopRules(flight_time_budget_h=5.0, stall_generations=30))
-    r = run_trial(stalling, 1, 0, stop_mode="mission")
+    stop = StopRules(rule="stall", flight_time_budget_h=5.0, stall_generations=30)
+    r = run_trial(dataclasses.replace(paper4, stop=stop), 1, 0, stop_mode="mission")
     assert r.stop_reason == StopReason.STALL.value
     assert r.success == (len(r.declared) == 4 and r.false_declarations == 0 and r.missed_sources == 0)
+
+
+def test_mission_stop_mode_with_the_evidence_rule_stops_after_the_requirement_and_the_coverage(paper4):
+    r = run_trial(paper4, 1, 0, stop_mode="mission")
+    assert r.stop_reason == StopReason.EVIDENCE.value
+    assert r.success and r.found_time_h is not None and r.covered_time_h is not None
+    assert r.found_time_h <= r.search_time_h and r.covered_time_h <= r.search_time_h
+    same = run_trial(paper4, 1, 0)  # the requirement stop flies the same search up to the requirement
+    assert same.search_time_h == pytest.approx(r.found_time_h)
+    s = summarise("improved", [r])
+    assert s.median_overrun == pytest.approx(r.search_time_h / r.found_time_h)
+    assert s.median_overrun >= 1.0
 
 
 def test_loop_drops_robots_the_fleet_lost(paper4):

@@ -90,6 +90,17 @@ class ExtensionsConfig:
     coverage: bool = True
     """Robots with no gas nest within reach (and expelled robots) fly toward the nearest cell not
     yet sampled (cells of b/2, distinct cells per robot) instead of the random walk (5)."""
+    coverage_cell: Annotated[float, Gt(0)] | None = None
+    """Side of the coverage cells, metres; None: b/3. Every cell sampled once puts a reading on
+    any above-threshold plume that holds a disc of radius sqrt(2) x cell (0.47 b); with b/2 cells
+    (the choice before the evidence stop rule) a weak source in a strong wind was missed in up to
+    a third of the trials on random layouts (docs/algorithm.md, "Knowing when the search is done")."""
+    coverage_detour: bool = True
+    """A coverage flight that would end in a territory goes round it (to the free point within
+    ``flight_cap`` of the robot nearest its cell) instead of being sent back out by the expulsion;
+    a cell is given up as unreachable only when no such point gets the robot nearer. False: the
+    robot gives the cell up at the first such flight (before the evidence stop rule), which marked
+    cells across a large territory as sampled that no robot had been near."""
     path_readings: bool = False
     """Readings taken along each flight (``observe_path``) update the nests and the coverage.
     Off by default: measured, it saved little time and cost accuracy with 10 robots."""

@@ -20,11 +20,17 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import linear_sum_assignment
 
+from planner.engine.config import SearchConfig
 from planner.engine.geometry import FloatArray
 from planner.engine.improved import ImprovedCSA
 from planner.engine.levy import cap_length, levy_steps
 from planner.engine.territory import AreaExhausted, Territory, free_fallback_points, merge_near
 from planner.engine.uncertain import confirmations, weighted_peak
+
+
+def coverage_cell(config: SearchConfig) -> float:
+    """Side of the coverage cells: the configured one, or b/3 (``ExtensionsConfig.coverage_cell``)."""
+    return config.extensions.coverage_cell or config.territory_side / 3
 
 
 def neighbourhood_radius(n_hat: int, robots: int, area: float) -> float:
@@ -77,7 +83,7 @@ class ExtendedCSA(ImprovedCSA):
         super()._init_extension()
         ext = self.config.extensions
         self._extended = bool(ext.flight_cap or ext.local_best or ext.coverage)
-        self._cell = self.config.territory_side / 2
+        self._cell = coverage_cell(self.config)
         self._shape = (
             max(1, int(np.ceil(self.area.height / self._cell))),
             max(1, int(np.ceil(self.area.width / self._cell))),
@@ -257,8 +263,32 @@ class ExtendedCSA(ImprovedCSA):
             idle = ~has | self.in_territory(self.area.clip(targets))
             targets[idle] = self._coverage_targets(origins[idle], targets[idle])
         capped = cap_flights(origins, self.area.clip(targets), ext.flight_cap)
-        self._give_up_blocked_cells(origins[idle], targets[idle], capped[idle])
+        if ext.coverage_detour:
+            capped[idle] = self._detour(origins[idle], targets[idle], capped[idle])
+        else:
+            self._give_up_blocked_cells(origins[idle], targets[idle], capped[idle])
         return capped
+
+    def _detour(self, origins: FloatArray, goals: FloatArray, capped: FloatArray) -> FloatArray:
+        """Coverage flights ending in a territory go to the free point within reach nearest their
+        cell; where none gets the robot 0.1 m nearer, the cell lies behind territories: given up."""
+        inside = self.in_territory(capped)
+        if not inside.any():
+            return capped
+        free = self._free_fallback()
+        if len(free) == 0:
+            return capped
+        o, g = origins[inside], goals[inside]
+        reach = self.config.extensions.flight_cap or np.inf
+        near = np.linalg.norm(free[None, :, :] - o[:, None, :], axis=-1) <= reach + 1e-9
+        to_goal = np.where(near, np.linalg.norm(free[None, :, :] - g[:, None, :], axis=-1), np.inf)
+        pick = to_goal.argmin(axis=1)
+        progress = np.linalg.norm(o - g, axis=1) - to_goal[np.arange(len(o)), pick] >= 0.1
+        self._visit(g[~progress])
+        out = capped.copy()
+        rows = np.flatnonzero(inside)
+        out[rows[progress]] = free[pick[progress]]
+        return out
 
     def _give_up_blocked_cells(self, origins: FloatArray, goals: FloatArray, capped: FloatArray) -> None:
         """Mark as sampled the goal cells a robot cannot get nearer to: its capped flight ends in a
@@ -318,13 +348,17 @@ class ExtendedCSA(ImprovedCSA):
         self.expelled += int(inside.sum())
         return out
 
-    def _nearest_free(self, points: FloatArray) -> FloatArray | None:
-        """For each point, the nearest of the deterministic free points outside every territory."""
+    def _free_fallback(self) -> FloatArray:
+        """The deterministic free points outside every territory (cached per territory geometry)."""
         key = self._centres.tobytes()
         if self._free_points is None or self._free_points[0] != key:
             side = self.config.territory_side
             self._free_points = (key, free_fallback_points(self.area, self._centres, side))
-        free = self._free_points[1]
+        return self._free_points[1]
+
+    def _nearest_free(self, points: FloatArray) -> FloatArray | None:
+        """For each point, the nearest of the deterministic free points outside every territory."""
+        free = self._free_fallback()
         if len(free) == 0:
             return None
         return free[np.linalg.norm(points[:, None, :] - free[None, :, :], axis=-1).argmin(axis=1)]

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from planner.experiments.generalisation import SECTION, layouts_markdown, run_layouts
+from planner.experiments.montecarlo import StopMode
 from planner.experiments.paper import ALGORITHMS, paper_scenarios, results_markdown, run_reproduction
 from planner.experiments.sections import write_keeping_sections, write_section
 from planner.report import progress_bar
@@ -82,15 +83,20 @@ def experiment_layouts(
     command: str,
     scheduler: str | None = None,
     note: str = "",
+    stop_mode: StopMode = "requirement",
+    algorithms: tuple[str, ...] | None = None,
 ) -> Done:
-    """Every engine on ``count`` random layouts; rewrites only the "Random layouts" section of ``out``."""
+    """Engines (all) on ``count`` random layouts; rewrites only the "Random layouts" section of ``out``."""
     from planner.engine import ENGINES
 
+    algorithms = algorithms or tuple(ENGINES)
     started = time.perf_counter()
     load_start = os.getloadavg()[0]
-    total = trials * count * len(ENGINES)
+    total = trials * count * len(algorithms)
     with progress_bar(total, f"{count} random layouts") as advance:
-        repro = run_layouts(count, trials, seed, jobs, scheduler, advance)
+        repro = run_layouts(count, trials, seed, jobs, scheduler, advance, algorithms, stop_mode)
+    if stop_mode == "mission":
+        note = f"Stopped by each layout's own stop rule (--stop mission), not by the requirement. {note}"
     wall = time.perf_counter() - started
     load_end = os.getloadavg()[0]
     load = f"The 1-minute load average was {load_start:.1f} at the start and {load_end:.1f} at the end."

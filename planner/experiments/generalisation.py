@@ -12,7 +12,7 @@ from collections.abc import Callable
 
 from planner.engine import ENGINES, algorithm_label
 from planner.experiments.layouts import random_layouts
-from planner.experiments.montecarlo import Summary, wilson_interval
+from planner.experiments.montecarlo import StopMode, Summary, wilson_interval
 from planner.experiments.paper import PEER_MAX_GENERATIONS, Reproduction, Scenario, run_reproduction
 
 SECTION = "random-layouts"
@@ -30,11 +30,19 @@ def run_layouts(
     scheduler: str | None = None,
     progress: Callable[[int], None] | None = None,
     algorithms: tuple[str, ...] | None = None,
+    stop_mode: StopMode = "requirement",
 ) -> Reproduction:
     """``trials`` trials of every engine on each of ``count`` layouts (trial and layout seed ``seed``)."""
     algorithms = tuple(ENGINES) if algorithms is None else algorithms
     return run_reproduction(
-        layout_scenarios(count, seed), trials, seed, jobs, algorithms, progress, scheduler=scheduler
+        layout_scenarios(count, seed),
+        trials,
+        seed,
+        jobs,
+        algorithms,
+        progress,
+        scheduler=scheduler,
+        stop_mode=stop_mode,
     )
 
 

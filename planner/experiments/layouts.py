@@ -140,7 +140,6 @@ def random_layout(
         ),
         stop=StopRules(
             flight_time_budget_h=PAPER_BUDGET_H * max(1.0, area.area / PAPER_AREA_M2),
-            stall_generations=60,
             max_generations=20_000,
         ),
         simulation=Simulation(

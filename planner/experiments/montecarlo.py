@@ -19,7 +19,7 @@ import numpy as np
 from planner.engine import ClassicalCSA, make_engine
 from planner.experiments.executor import gather, open_executor
 from planner.fleets.sim import SimFleet
-from planner.loop import MissionOutcome, StopReason, run_mission
+from planner.loop import Generation, MissionOutcome, StopReason, run_mission
 from planner.mission.schema import Mission
 from planner.scoring import ClassicalRequirement, ImprovedRequirement, match_sources
 from planner.world.build import field_rng, gas_field, mean_plume
@@ -51,6 +51,10 @@ class TrialResult:
     CSA the declaration is its best."""
     true_sources: int = 0
     """How many sources the scenario has (the length of the per-source recall)."""
+    found_time_h: float | None = None
+    """Search time at which the strict requirement was first met (None: never)."""
+    covered_time_h: float | None = None
+    """Search time at which every cell outside the territories had first been sampled."""
 
 
 def with_algorithm(mission: Mission, algorithm: str | None) -> Mission:
@@ -100,6 +104,7 @@ def score(
     outcome: MissionOutcome,
     trial: int,
     success: bool,
+    found_time_s: float | None = None,
 ) -> TrialResult:
     cfg = mission.algorithm
     if cfg.name in DECLARING:
@@ -128,6 +133,8 @@ def score(
         declared=tuple((float(x), float(y)) for x, y in declared),
         matched_sources=tuple(sorted(recall.matched_truth)),
         true_sources=len(plume.sources_xy),
+        found_time_h=None if found_time_s is None else found_time_s / 3600.0,
+        covered_time_h=None if outcome.covered_time_s is None else outcome.covered_time_s / 3600.0,
     )
 
 
@@ -136,14 +143,28 @@ def run_trial(mission: Mission, seed: int, trial: int, stop_mode: StopMode = "re
     engine, fleet, plume = build_trial(mission, seed, trial)
     requirement = requirement_for(mission, plume)
     if stop_mode == "requirement":  # the benchmark's rule: requirement or budget, never a stall
-        stop = dataclasses.replace(mission.stop, stall_generations=None)
+        stop = dataclasses.replace(mission.stop, rule="stall", stall_generations=None)
         outcome = run_mission(engine, fleet, stop, requirement)
+        found = outcome.search_time_s if outcome.stop_reason is StopReason.REQUIREMENT else None
+        success = found is not None
     else:
-        outcome = run_mission(engine, fleet, mission.stop)
-    success = outcome.stop_reason is StopReason.REQUIREMENT or (
-        stop_mode == "mission" and requirement(engine)
-    )
-    return score(mission, engine, plume, outcome, trial, success)
+        watch = FirstMet(requirement, engine)
+        outcome = run_mission(engine, fleet, mission.stop, observer=watch)
+        found, success = watch.search_time_s, requirement(engine)
+    return score(mission, engine, plume, outcome, trial, success, found)
+
+
+class FirstMet:
+    """An observer that notes the search time at which the requirement was first met."""
+
+    def __init__(self, requirement: Callable[[ClassicalCSA], bool], engine: ClassicalCSA) -> None:
+        self.requirement = requirement
+        self.engine = engine
+        self.search_time_s: float | None = None
+
+    def __call__(self, generation: Generation) -> None:
+        if self.search_time_s is None and self.engine.generation > 0 and self.requirement(self.engine):
+            self.search_time_s = generation.search_time_s
 
 
 def _run_chunk(args: tuple[Mission, int, list[int], StopMode]) -> list[TrialResult]:
@@ -216,6 +237,12 @@ class Summary:
     mean_territory_fraction: float
     per_source_recall: tuple[float, ...] = ()
     """Share of trials in which each true source (mission order) was matched at the end."""
+    median_found_time_h: float | None = None
+    """Median over successful trials of the search time at which the requirement was first met."""
+    median_overrun: float | None = None
+    """Median over successful trials of (search time at the stop) / (search time first met)."""
+    median_covered_time_h: float | None = None
+    """Median over trials whose coverage completed of the search time it took."""
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -260,7 +287,17 @@ def summarise(algorithm: str, results: list[TrialResult]) -> Summary:
         mean_missed_sources=float(np.mean([r.missed_sources for r in results])),
         mean_territory_fraction=float(np.mean([r.territory_fraction for r in results])),
         per_source_recall=_recall(results),
+        median_found_time_h=_median([r.found_time_h for r in results if r.success]),
+        median_overrun=_median(
+            [r.search_time_h / r.found_time_h for r in results if r.success and r.found_time_h]
+        ),
+        median_covered_time_h=_median([r.covered_time_h for r in results]),
     )
+
+
+def _median(values: list[float | None]) -> float | None:
+    known = [v for v in values if v is not None]
+    return float(median(known)) if known else None
 
 
 def _recall(results: list[TrialResult]) -> tuple[float, ...]:

@@ -19,6 +19,7 @@ import numpy as np
 
 from planner.engine import ExtensionsConfig, algorithm_label
 from planner.experiments.montecarlo import (
+    StopMode,
     Summary,
     build_trial,
     requirement_for,
@@ -178,6 +179,7 @@ def run_reproduction(
     progress: Callable[[int], None] | None = None,
     chunk: int = 10,
     scheduler: str | None = None,
+    stop_mode: StopMode = "requirement",
 ) -> Reproduction:
     """Every cell, ``trials`` trials each with the same seed; ``progress(n)`` as n trials finish.
 
@@ -188,7 +190,9 @@ def run_reproduction(
     """
     scenarios = tuple(scenarios)
     missions = {(s.key, a): cell_mission(s.mission, a) for s in scenarios for a in algorithms}
-    results = run_cells(missions, trials, seed, jobs, progress=progress, scheduler=scheduler, chunk=chunk)
+    results = run_cells(
+        missions, trials, seed, jobs, stop_mode, progress=progress, scheduler=scheduler, chunk=chunk
+    )
     cells: dict[tuple[str, str], Cell] = {}
     for key, ordered in results.items():
         times = tuple(r.search_time_h for r in ordered if r.success)
@@ -484,7 +488,7 @@ def search_snapshots(mission: Mission, seed: int, trial: int, middle: int = 20) 
         if g.targets.generation in (0, middle):
             snapshots.append(snap(g.targets.generation, g.report.positions))
 
-    stop = dataclasses.replace(mission.stop, stall_generations=None)
+    stop = dataclasses.replace(mission.stop, rule="stall", stall_generations=None)
     run_mission(engine, fleet, stop, requirement_for(mission, plume), observe)
     if engine.generation != middle:
         snapshots.append(snap(engine.generation, engine.positions[engine.active]))

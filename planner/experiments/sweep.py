@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from planner.engine.config import SearchConfig
-from planner.experiments.montecarlo import Summary, run_cells, summarise
+from planner.experiments.montecarlo import StopMode, Summary, run_cells, summarise
 from planner.experiments.paper import _oracle, cell_mission
 from planner.mission.load import MissionError, parse_mission
 from planner.mission.schema import Mission
@@ -230,11 +230,18 @@ def run_sweep(
     scheduler: str | None = None,
     algorithm: str | None = None,
     progress: Callable[[int], None] | None = None,
+    stop_mode: StopMode = "requirement",
 ) -> Sweep:
     """Every cell's trials on one executor; cell k's trial t is ``run_trial(cell_mission, seed, t)``."""
     cells = sweep_missions(mission, params, algorithm)
     results = run_cells(
-        {k: m for k, (_, m) in enumerate(cells)}, trials, seed, jobs, progress=progress, scheduler=scheduler
+        {k: m for k, (_, m) in enumerate(cells)},
+        trials,
+        seed,
+        jobs,
+        stop_mode,
+        progress=progress,
+        scheduler=scheduler,
     )
     name = cells[0][1].algorithm.name
     done = []

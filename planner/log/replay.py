@@ -7,6 +7,8 @@ vehicle order; ``trial_streams(seed, 0)``) and flies it through ``run_mission`` 
 
 from __future__ import annotations
 
+import dataclasses
+import json
 from collections import Counter
 from dataclasses import dataclass
 from typing import Any
@@ -27,9 +29,32 @@ def logged_mission(log: LogContents) -> Mission:
     if log.mission_text is None or log.run is None:
         raise LogError(f"{log.path}: the log holds no mission file or run record: cannot replay it")
     try:
-        return parse_mission_text(log.mission_text, f"{log.path}:{r.MISSION_ATTACHMENT}")
+        mission = parse_mission_text(log.mission_text, f"{log.path}:{r.MISSION_ATTACHMENT}")
     except MissionError as exc:
         raise LogError(f"{log.path}: the logged mission file does not load ({exc})") from None
+    return as_flown_before_evidence(mission, _logged_section(log, "stop"), _logged_section(log, "algorithm"))
+
+
+def as_flown_before_evidence(mission: Mission, stop: dict[str, Any], algorithm: dict[str, Any]) -> Mission:
+    """A log from before the evidence stop rule: its stall rule, b/2 coverage cells, no detours."""
+    if "rule" not in stop:
+        mission = dataclasses.replace(mission, stop=dataclasses.replace(mission.stop, rule="stall"))
+    cfg = mission.algorithm
+    if "coverage_cell" not in algorithm.get("extensions", {}) and cfg.extensions.coverage_cell is None:
+        extensions = dataclasses.replace(
+            cfg.extensions, coverage_cell=cfg.territory_side / 2, coverage_detour=False
+        )
+        mission = dataclasses.replace(mission, algorithm=dataclasses.replace(cfg, extensions=extensions))
+    return mission
+
+
+def _logged_section(log: LogContents, name: str) -> dict[str, Any]:
+    """One section of the mission as the run resolved it (empty for logs without it)."""
+    try:
+        value = json.loads(log.parameters.get(name, "{}"))
+    except (TypeError, ValueError):
+        return {}
+    return value if isinstance(value, dict) else {}
 
 
 def summary(log: LogContents) -> dict[str, Any]:

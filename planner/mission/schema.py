@@ -21,6 +21,9 @@ from planner.world.sensor import SensorModel
 
 FORBID: dict = {"extra": "forbid"}
 
+StopRule = Literal["evidence", "stall"]
+"""How a mission without ground truth decides it is done ([stop] rule)."""
+
 NestReading = Literal["mean", "max", "p90", "settled"]
 """How a vehicle's gas samples on station become its nest's reading (planner/fleets/nest.py)."""
 
@@ -54,10 +57,19 @@ class StopRules:
 
     __pydantic_config__: ClassVar = FORBID
 
+    rule: StopRule = "evidence"
+    """"evidence": end once the area is covered, every gas reading is explained by a declared
+    source and no robot stands on undeclared gas (planner/evidence.py; docs/algorithm.md).
+    "stall": only the budget and ``stall_generations`` (if given) end it, as before the evidence
+    rule. Engines that declare no sources (classical) stop by the budget and the stall count."""
+    coverage_cell_m: Annotated[float, Gt(0)] | None = None
+    """Side of the evidence rule's coverage cells, metres; None: the engine's own coverage cell
+    (``algorithm.extensions.coverage_cell``, b/3 by default), which its robots are sent to sample."""
     flight_time_budget_h: Annotated[float, Gt(0)] = 10.0
     """Search time (the paper's t_total) after which the mission ends, hours."""
     stall_generations: Annotated[int, Ge(1)] | None = None
-    """End after this many generations with no new territory (classical: no better best)."""
+    """End after this many generations with no new territory (classical: no better best); with
+    the evidence rule an optional backstop, whichever comes first."""
     max_generations: Annotated[int, Ge(1)] = 100_000
 
 
