@@ -45,7 +45,7 @@ def assert_whole_mission(done: subprocess.CompletedProcess[str], data: dict) -> 
     assert done.returncode == 0, done.stderr[-2000:]
     assert data["success"], data
     assert len(data["sources"]) == 2
-    assert data["stopped_by"] == "stalled: no new territory"
+    assert data["stopped_by"] == "done: area covered, every gas reading explained"
     assert data["vehicles_lost"] == [] and data["vehicles_sent_home"] == []
     assert data["vehicles_landed"] == data["vehicles"] == list(range(1, 11))
     assert data["ground_station"]["targets_unconfirmed"] == 0

@@ -118,6 +118,7 @@ class MavlinkFleet:
         self._refusals: dict[int, list[protocol.Message]] = {}
         self._local: dict[int, tuple[tuple[float | None, ...], tuple[float, float]]] = {}
         self._last_gcs_heartbeat = -math.inf
+        self._last_read_done: float | None = None
 
     # -- plumbing ------------------------------------------------------------------------------
 
@@ -159,6 +160,7 @@ class MavlinkFleet:
             "truncated_frames": sum(link.peer.truncated for link in links if link.peer is not None),
             "rejected_gas_readings": sum(t.rejected_gas for t in trackers),
             "streams_requested": self.watchdog.streams_requested,
+            "ground_station_held_up": self.watchdog.deaf_spells,
             **self.counts,
         }
 
@@ -167,6 +169,7 @@ class MavlinkFleet:
 
     def pump(self, timeout: float = POLL_WALL_S) -> None:
         """Read every link with data (waiting up to ``timeout``), heartbeat, and check every vehicle."""
+        called = time.monotonic()
         ready = set(map(id, wait_readable(self.links.values(), timeout)))
         wall = time.monotonic()
         heartbeats: set[int] = set()
@@ -206,7 +209,12 @@ class MavlinkFleet:
             self._last_gcs_heartbeat = wall
             for link in self.links.values():
                 link.send(protocol.heartbeat())
-        self.watchdog.check(heartbeats, wall)
+        unread = set(map(id, wait_readable(self.links.values(), 0.0)))
+        waiting = {sysid for sysid, link in self.links.items() if id(link) in unread}
+        done = time.monotonic()
+        deaf = (done - wall) + (0.0 if self._last_read_done is None else called - self._last_read_done)
+        self._last_read_done = done
+        self.watchdog.check(heartbeats, wall, waiting, deaf)
 
     def _answer_timesync(self, sysid: int, msg: protocol.Message) -> None:
         """Answer a vehicle's TIMESYNC request as MAVLink's time-synchronisation protocol asks

@@ -9,6 +9,7 @@ When the whole fleet is silent the fleet clock stands still, so a wall-clock cap
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 
 from planner.fleets.leg import RESEND_S
@@ -18,6 +19,11 @@ from planner.mavlink.vehicle import VehicleTracker
 from planner.mission.schema import GroundStation
 
 WALL_SILENCE_FACTOR = 3.0
+DEAF_WALL_S = 0.5
+"""A ground station that read none of its links for this long (wall time: its own process held up
+by a full log pipe, a starved CPU, a slow generation) restarts every vehicle's silence count: the
+vehicles' frames sent meanwhile may have been dropped by its full sockets, which says nothing about
+the vehicles. A vehicle really gone is found one heartbeat timeout later."""
 STREAM_STALE_S = 12.0
 """A stream asked for and not heard for this long (fleet clock; over twice the slowest asked for,
 SYS_STATUS every 5 s) is asked for again: a lost
@@ -56,6 +62,10 @@ class Watchdog:
         self._sent_home: dict[int, float] = {}
         """Vehicles sent home for a low battery, and the vehicle's time of the latest RTL sent."""
         self.streams_requested = 0
+        self.deaf_spells = 0
+        self._heard_wall = -math.inf
+        """When the ground station last came back from being held up: wall silence counts from there."""
+        """Times the ground station itself went more than ``DEAF_WALL_S`` without reading."""
         self._heartbeats = clock.table()
         """The fleet clock's mark at each vehicle's latest heartbeat."""
         self._time_seen: dict[int, float] = {}
@@ -67,21 +77,36 @@ class Watchdog:
     def connected(self) -> None:
         self._streams_asked = {}
 
-    def check(self, heartbeats: set[int], wall: float) -> None:
-        """After a pump in which ``heartbeats`` came from these vehicles."""
+    def check(
+        self, heartbeats: set[int], wall: float, waiting: set[int] | None = None, deaf_s: float = 0.0
+    ) -> None:
+        """After a pump in which ``heartbeats`` came from these vehicles; ``waiting``: vehicles whose
+        frames wait unread on their links (read next pump), which are not silent whatever the clocks
+        say; ``deaf_s``: wall time since the ground station last finished reading its links."""
         self._heartbeats.note(heartbeats)
-        self._check_lost(wall)
+        if deaf_s > DEAF_WALL_S:
+            self.deaf_spells += 1
+            self._heartbeats.note(s for s in self.trackers if s not in self.lost)
+            self._heard_wall = wall
+            if deaf_s >= 2 * DEAF_WALL_S:
+                self.events(
+                    f"ground station held up {deaf_s:.1f} s without reading its links: "
+                    "every vehicle's silence counted afresh"
+                )
+        self._check_lost(wall, waiting or set())
         self._check_retiring()
         self._keep_streams()
 
-    def _check_lost(self, wall: float) -> None:
+    def _check_lost(self, wall: float, waiting: set[int]) -> None:
+        """A ground station held up mid-read (a full log pipe, a starved CPU) reads the links it
+        reaches first far ahead of the rest; a vehicle whose frames wait unread is never lost."""
         timeout = self.gs.heartbeat_timeout_s
         reachable = [s for s in self.trackers if s not in self.lost]
         for sysid, quiet_fleet in self._heartbeats.moved(reachable).items():
             t = self.trackers[sysid]
-            if t.last_heartbeat_wall is None:
+            if t.last_heartbeat_wall is None or (sysid in waiting and sysid not in self.lost):
                 continue
-            quiet_wall = wall - t.last_heartbeat_wall
+            quiet_wall = wall - max(t.last_heartbeat_wall, self._heard_wall)
             silent = quiet_fleet > timeout or quiet_wall > WALL_SILENCE_FACTOR * timeout
             if silent and sysid not in self.lost:
                 self.lost.add(sysid)
