@@ -425,3 +425,35 @@ def test_a_cell_behind_a_territory_is_given_up_instead_of_holding_a_robot_at_its
         e.tell(t.robot_ids, t.positions, [0.0])
     assert e.visited.all()
     assert len({tuple(np.round(p, 6)) for p in positions}) > 1
+
+
+def _walled_engine(height: float):
+    """A 36 m wide area with one 12 m territory across its middle (x 12-24, y 0-12)."""
+    area = Rect(0.0, 36.0, 0.0, height)
+    config = SearchConfig(gas_threshold=0.3, n_hat=2, territory_side=12.0)
+    e = make_engine(config, area, area, [1, 2], np.random.default_rng(0))
+    e.territories = [Territory(((18.0, 6.0),), (1.0,), 1)]
+    e._rebuild_geometry()
+    return e
+
+
+def test_a_coverage_flight_into_a_territory_goes_round_it():
+    e = _walled_engine(height=30.0)
+    origin, goal = np.array([[10.0, 6.0]]), np.array([[30.0, 6.0]])
+    capped = cap_flights(origin, goal, e.config.extensions.flight_cap)  # ends at x = 14, inside
+    out = e._detour(origin, goal, capped)
+    assert not e.in_territory(out).any()
+    assert np.linalg.norm(out - origin) <= e.config.extensions.flight_cap + 1e-9
+    assert out[0, 1] > 6.0  # up, round the top of the territory: the bottom is the boundary
+    row, col = divmod(int(e._cell_index(goal)[0]), e._shape[1])
+    assert not e.visited[row, col]
+
+
+def test_a_cell_no_free_path_leads_to_is_given_up():
+    e = _walled_engine(height=12.0)  # the territory spans the whole height: the right side is cut off
+    origin, goal = np.array([[10.0, 6.0]]), np.array([[30.0, 6.0]])
+    capped = cap_flights(origin, goal, e.config.extensions.flight_cap)
+    out = e._detour(origin, goal, capped)
+    np.testing.assert_array_equal(out, capped)  # left to the expulsion
+    row, col = divmod(int(e._cell_index(goal)[0]), e._shape[1])
+    assert e.visited[row, col]

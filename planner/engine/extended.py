@@ -19,6 +19,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import linear_sum_assignment
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
 
 from planner.engine.config import SearchConfig
 from planner.engine.geometry import FloatArray
@@ -26,6 +28,23 @@ from planner.engine.improved import ImprovedCSA
 from planner.engine.levy import cap_length, levy_steps
 from planner.engine.territory import AreaExhausted, Territory, free_fallback_points, merge_near
 from planner.engine.uncertain import confirmations, weighted_peak
+
+
+def free_cell_graph(shape: tuple[int, int], free: NDArray[np.bool_], cell: float) -> csr_matrix:
+    """The 8-neighbour graph of the ``free`` cells of a row-major grid, edges weighted by length."""
+    rows, cols = shape
+    ok = free.reshape(shape)
+    ys, xs = np.nonzero(ok)
+    heads, tails, lengths = [], [], []
+    for dy, dx in ((0, 1), (1, 0), (1, 1), (1, -1)):
+        y2, x2 = ys + dy, xs + dx
+        valid = (y2 < rows) & (x2 >= 0) & (x2 < cols)
+        valid[valid] = ok[y2[valid], x2[valid]]
+        heads.append(ys[valid] * cols + xs[valid])
+        tails.append(y2[valid] * cols + x2[valid])
+        lengths.append(np.full(int(valid.sum()), cell * np.hypot(dx, dy)))
+    n = rows * cols
+    return csr_matrix((np.concatenate(lengths), (np.concatenate(heads), np.concatenate(tails))), shape=(n, n))
 
 
 def coverage_cell(config: SearchConfig) -> float:
@@ -105,6 +124,8 @@ class ExtendedCSA(ImprovedCSA):
             self.config.n_hat, len(self.robot_ids), self.area.area
         )
         self._free_points: tuple[bytes, FloatArray] | None = None
+        self._free_graph: tuple[bytes, csr_matrix] | None = None
+        """The free coverage cells' neighbour graph for the current territory squares (a cache)."""
         """The free fallback points of the current territory squares, keyed by their centres (a cache)."""
         self.peak_estimates = np.empty((0, 2))
         """The groups' peak estimates of the last declaration step (GPS-aware declaration only)."""
@@ -270,8 +291,10 @@ class ExtendedCSA(ImprovedCSA):
         return capped
 
     def _detour(self, origins: FloatArray, goals: FloatArray, capped: FloatArray) -> FloatArray:
-        """Coverage flights ending in a territory go to the free point within reach nearest their
-        cell; where none gets the robot 0.1 m nearer, the cell lies behind territories: given up."""
+        """Coverage flights ending in a territory go round it: to the free point within reach whose
+        cell is nearest the goal's cell along free cells (8-neighbour paths that avoid every
+        territory). A cell is given up only when no free point within reach gets nearer along such
+        a path: it lies where no free path leads (enclosed by territories and the boundary)."""
         inside = self.in_territory(capped)
         if not inside.any():
             return capped
@@ -279,16 +302,38 @@ class ExtendedCSA(ImprovedCSA):
         if len(free) == 0:
             return capped
         o, g = origins[inside], goals[inside]
+        along = self._free_path_lengths(self._cell_index(g))  # (k, cells) from each goal's cell
+        rows = np.arange(len(o))
         reach = self.config.extensions.flight_cap or np.inf
         near = np.linalg.norm(free[None, :, :] - o[:, None, :], axis=-1) <= reach + 1e-9
-        to_goal = np.where(near, np.linalg.norm(free[None, :, :] - g[:, None, :], axis=-1), np.inf)
+        to_goal = np.where(near, along[:, self._cell_index(free)], np.inf)
         pick = to_goal.argmin(axis=1)
-        progress = np.linalg.norm(o - g, axis=1) - to_goal[np.arange(len(o)), pick] >= 0.1
+        best = to_goal[rows, pick]
+        progress = np.isfinite(best) & (best < along[rows, self._cell_index(o)] - 1e-9)
         self._visit(g[~progress])
         out = capped.copy()
-        rows = np.flatnonzero(inside)
-        out[rows[progress]] = free[pick[progress]]
+        moved = np.flatnonzero(inside)[progress]
+        out[moved] = free[pick[progress]]
         return out
+
+    def _cell_index(self, points: FloatArray) -> NDArray[np.intp]:
+        """Flat index (row-major over ``visited``) of the coverage cell of each point."""
+        rows, cols = self._shape
+        scaled = np.floor((np.nan_to_num(points) - self.area.lower) / self._cell)
+        ix = np.clip(scaled[:, 0], 0, cols - 1).astype(np.intp)
+        iy = np.clip(scaled[:, 1], 0, rows - 1).astype(np.intp)
+        return iy * cols + ix
+
+    def _free_path_lengths(self, cells: NDArray[np.intp]) -> FloatArray:
+        """Shortest 8-neighbour path lengths (metres) from each of ``cells`` to every coverage cell
+        through cells whose centres lie outside every territory (inf where none leads)."""
+        key = self._centres.tobytes()
+        if self._free_graph is None or self._free_graph[0] != key:
+            self._free_graph = (
+                key,
+                free_cell_graph(self._shape, ~self.in_territory(self._cell_centres), self._cell),
+            )
+        return np.atleast_2d(dijkstra(self._free_graph[1], directed=False, indices=cells))
 
     def _give_up_blocked_cells(self, origins: FloatArray, goals: FloatArray, capped: FloatArray) -> None:
         """Mark as sampled the goal cells a robot cannot get nearer to: its capped flight ends in a
