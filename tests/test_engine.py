@@ -181,3 +181,18 @@ def test_declaration_requires_gas_by_default(name):
     lax = engine(seed=4, robots=50, explore_step=0.2, declare_requires_gas=False)
     fly(lax, quiet, 20)
     assert len(lax.territories) > 0
+
+
+@pytest.mark.parametrize("name", ["classical", "improved", "improved-paper", "gso", "spso"])
+def test_a_robot_lost_before_its_first_report_and_heard_again_is_deployed_not_sent_to_nan(name):
+    area = Rect(0.0, 50.0, 0.0, 50.0)
+    e = make_engine(
+        SearchConfig(name=name, gas_threshold=0.3, n_hat=2), area, area, range(1, 7), np.random.default_rng(0)
+    )
+    t = e.ask()
+    e.drop([1])
+    e.tell(t.robot_ids[1:], t.positions[1:], np.zeros(5))
+    e.readmit([1])
+    again = e.ask()
+    assert again.robot_ids[0] == 1
+    assert np.isfinite(again.positions).all() and area.contains(again.positions).all()

@@ -111,9 +111,11 @@ def test_the_engine_is_told_the_gps_error_of_the_flight_block_only():
 
 
 def test_told_the_gps_error_the_search_finds_the_source_it_declared_off_before():
-    """Trial 50 of field_realism's GPS-error condition: the blind engine declares a source off."""
+    """Trial 50 of field_realism's GPS-error condition: the blind engine declares a source off
+    (with the coverage of that run: b/2 cells, no detours, as before the evidence stop rule)."""
     nav = {"gps_error_m": 1.0, "gps_correlation_s": 60.0, "imperfect_arrival": True}
-    blind = run_trial(mission(navigation=nav), 1, 50)
+    then = {"coverage_cell": 3.0, "coverage_detour": False}
+    blind = run_trial(mission(extensions=then, navigation=nav), 1, 50)
     assert not blind.success and blind.false_declarations == 1
-    told = run_trial(mission({"gps_error_m": 1.0}, navigation=nav), 1, 50)
+    told = run_trial(mission({"gps_error_m": 1.0}, extensions=then, navigation=nav), 1, 50)
     assert told.success and max(told.localisation_errors_m) < 2.0

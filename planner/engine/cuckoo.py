@@ -82,7 +82,12 @@ class ClassicalCSA:
         if self.generation < 0:
             targets = self.start.uniform(self.rng, len(idx))
         else:
-            targets = self._constrain(self._propose(idx))
+            placed = np.isfinite(self.positions[idx]).all(axis=1)
+            targets = np.empty((len(idx), 2))
+            targets[placed] = self._propose(idx[placed])
+            # never told where they are (lost before their first report, then heard again): deployed
+            targets[~placed] = self.start.uniform(self.rng, int((~placed).sum()))
+            targets = self._constrain(targets)
         ids = self.active_ids
         self._asked, self._asked_index = ids, idx
         return Targets(self.generation + 1, ids, targets, self.uses_path_readings)
