@@ -90,7 +90,8 @@ class AutopilotConfig:
     land_disarm_s: float = 2.0
     """Touchdown to disarm in LAND and RTL."""
     guided_timeout_s: float = 3.0
-    battery_low_volt: float = 10.9
+    battery_low_volt: float = 10.5
+    """BATT_LOW_VOLT, ArduCopter's default: a 3S pack under a hover's load is there at about 11 %."""
     battery_fs_action: int = 0
     """BATT_FS_LOW_ACT: 0 warn only (ArduPilot's default), 1 LAND, 2 RTL."""
 
@@ -253,7 +254,7 @@ class Autopilot:
             "FS_GCS_ENABLE": Param(0, i8),
             "FS_THR_ENABLE": Param(1, i8),
             "FENCE_ENABLE": Param(0, i8),
-            "BATT_CAPACITY": Param(cc.battery_capacity_mah, i32, 0),
+            "BATT_CAPACITY": Param(round(cc.battery.capacity_mah), i32, 0),
             "BATT_LOW_VOLT": Param(c.battery_low_volt, f, 0),
             "BATT_FS_LOW_ACT": Param(c.battery_fs_action, i8, 0),
             "GAS_RATE_HZ": Param(c.gas.rate_hz, f, 0, 1000),
@@ -377,9 +378,20 @@ class Autopilot:
             home_north=self.home_enu[1],
         )
 
-    def force_low_battery(self, fraction: float = 0.15) -> None:
-        """Fault injection: the battery is suddenly at ``fraction`` (failsafe follows on the next step)."""
+    def force_low_battery(self, fraction: float = 0.05) -> None:
+        """Fault injection: the battery is suddenly at ``fraction`` of its charge (the default is
+        below BATT_LOW_VOLT even at rest, so the failsafe follows on the next step)."""
         self.copter.battery = min(self.copter.battery, max(0.0, fraction))
+
+    @property
+    def battery_remaining(self) -> int:
+        """battery_remaining as ArduPilot reports it: the charge left of BATT_CAPACITY, percent,
+        truncated to an integer; -1 for a capacity of 10 mAh or less (unknown)."""
+        capacity = self.param("BATT_CAPACITY")
+        if capacity <= 10:
+            return -1
+        left = 100.0 * (capacity - self.copter.consumed_mah) / capacity
+        return int(min(100.0, max(0.0, left)))
 
     @property
     def ekf_ready(self) -> bool:
@@ -455,9 +467,9 @@ class Autopilot:
             self._disarm()  # in the air it falls
         if not self._battery_failsafe and c.voltage < self.param("BATT_LOW_VOLT"):
             self._battery_failsafe = True
-            used = (1.0 - c.battery) * self.param("BATT_CAPACITY")
             self._text(
-                mavlink2.MAV_SEVERITY_CRITICAL, f"Battery 1 is low {c.voltage:.2f}V used {used:.0f} mAh"
+                mavlink2.MAV_SEVERITY_CRITICAL,
+                f"Battery 1 is low {c.voltage:.2f}V used {c.consumed_mah:.0f} mAh",
             )
             action = int(self.param("BATT_FS_LOW_ACT"))
             if self.armed and not c.landed and action in (1, 2):
@@ -994,7 +1006,7 @@ class Autopilot:
             200,
             round(c.voltage * 1000),
             round(c.current_a * 100),
-            round(c.battery * 100),
+            self.battery_remaining,
             0,
             0,
             0,
@@ -1004,26 +1016,28 @@ class Autopilot:
         )
 
     def _battery_status(self) -> Message:
+        """As ArduPilot's GCS_MAVLINK::send_battery_status fills it for an analog monitor (what SITL
+        has): function and type unknown, no temperature, the pack voltage in the first cell, energy
+        in hJ, and time_remaining 0 (only smart batteries report one)."""
         c = self.copter
-        voltages = [round(c.voltage * 1000)] + [65535] * 9
-        consumed = round((1.0 - c.battery) * self.param("BATT_CAPACITY"))
+        voltages = [min(65534, round(c.voltage * 1000))] + [65535] * 9
         charge = (
             mavlink2.MAV_BATTERY_CHARGE_STATE_LOW
             if self._battery_failsafe
             else (mavlink2.MAV_BATTERY_CHARGE_STATE_OK)
         )
-        hover_s = c.battery * self.config.copter.battery_endurance_s
+        energy_hj = round(self.config.copter.battery.energy_wh(c.battery) * 36)
         return mavlink2.MAVLink_battery_status_message(
             0,
-            mavlink2.MAV_BATTERY_FUNCTION_ALL,
-            mavlink2.MAV_BATTERY_TYPE_LIPO,
+            mavlink2.MAV_BATTERY_FUNCTION_UNKNOWN,
+            mavlink2.MAV_BATTERY_TYPE_UNKNOWN,
             32767,
             voltages,
-            round(c.current_a * 100),
-            consumed,
-            -1,
-            round(c.battery * 100),
-            round(hover_s),
+            min(32767, round(c.current_a * 100)),
+            round(c.consumed_mah),
+            energy_hj,
+            self.battery_remaining,
+            0,
             charge,
             [0, 0, 0, 0],
             0,

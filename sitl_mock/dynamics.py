@@ -12,6 +12,7 @@ from enum import Enum
 
 import numpy as np
 
+from planner.world.battery import BatteryModel
 from planner.world.noise import ou_start, ou_step
 
 GRAVITY = 9.80665
@@ -37,13 +38,8 @@ class CopterConfig:
     """Vertical acceleration limit, m/s^2."""
     position_gain: float = 2.0
     """1/s: speed demand per metre of remaining error near a target (a P controller's tail)."""
-    battery_endurance_s: float = 12 * 3600.0
-    """Hover time from full, s; much longer than a real copter so the paper's 10 h budget fits."""
-    battery_ground_fraction: float = 0.05
-    """Drain while armed on the ground, as a fraction of the hover drain."""
-    battery_capacity_mah: float = 5000.0
-    battery_full_v: float = 12.6
-    battery_empty_v: float = 10.5
+    battery: BatteryModel = BatteryModel()
+    """The pack and its current model (ArduCopter SITL's defaults: 3300 mAh, about 28 A hovering)."""
     gps_noise_m: float = 0.0
     """Standard deviation of the GPS error on each reported horizontal axis, m (vertical 1.5x)."""
     gps_correlation_s: float = 60.0
@@ -59,8 +55,6 @@ class CopterConfig:
             "land_speed",
             "vertical_accel",
             "position_gain",
-            "battery_endurance_s",
-            "battery_capacity_mah",
         ):
             if not getattr(self, name) > 0:
                 raise ValueError(f"CopterConfig.{name} must be above 0, got {getattr(self, name)}")
@@ -90,8 +84,11 @@ class Copter:
     """True state in the vehicle's own frame: metres east, north, up from its home."""
 
     __slots__ = (
-        "battery",
+        "_climb_a",
+        "_drag_a",
+        "capacity_mah",
         "config",
+        "consumed_mah",
         "cruise_steps",
         "goal",
         "gps_error",
@@ -123,7 +120,13 @@ class Copter:
         self.speed_dn = config.descent_rate
         self.land_speed = config.land_speed
         self.land_alt_low = config.land_alt_low
-        self.battery = 1.0
+        pack = config.battery
+        self.capacity_mah = pack.capacity_mah
+        self.consumed_mah = pack.capacity_mah * (1.0 - pack.start_percent / 100.0)
+        """Charge drawn from the pack since it was full, mAh (integrated from ``current_a``)."""
+        self._drag_a = pack.forward_current_a / 100.0
+        """Extra amps per (m/s)^2 of horizontal speed."""
+        self._climb_a = pack.climb_current_a
         self.touchdowns = 0
         self.cruise_steps = 0
         """Steps left in a steady straight cruise, integrated by ``cruise`` without the controller."""
@@ -176,20 +179,23 @@ class Copter:
         """Advance by ``dt`` simulated seconds; True on the step that touches down."""
         cfg = self.config
         if not self.motors:
+            self._drain(dt)
             if self.landed:
                 self.vel = [0.0, 0.0, 0.0]
                 return False
             self.vel[2] -= GRAVITY * dt  # motors off in the air: it falls
             return self._integrate(dt)
         if self.landed:
-            if self.goal in (Goal.IDLE, Goal.LAND, Goal.SINK):
-                return False
-            if self.goal == Goal.POSITION and self.target[2] <= self.pos[2]:
-                return False
-            if self.goal == Goal.VELOCITY and self.target[2] <= 0:
+            staying = (
+                self.goal in (Goal.IDLE, Goal.LAND, Goal.SINK)
+                or (self.goal == Goal.POSITION and self.target[2] <= self.pos[2])
+                or (self.goal == Goal.VELOCITY and self.target[2] <= 0)
+            )
+            if staying:
+                self._drain(dt)  # armed on the ground: motors at idle
                 return False
             self.landed = False
-        self._drain(dt, airborne=True)
+        self._drain(dt)
         ve_des, vn_des, vu_des = self._demand()
         a = cfg.max_accel * dt
         dve, dvn = ve_des - self.vel[0], vn_des - self.vel[1]
@@ -245,13 +251,13 @@ class Copter:
         """``n`` cruise steps: the same arithmetic as ``n`` calls of ``step``'s integration."""
         p = self.pos
         de, dn = self.vel[0] * dt, self.vel[1] * dt
-        drain = 1.0 * dt / self.config.battery_endurance_s
-        e, north, b = p[0], p[1], self.battery
+        drain, cap = self.current_a * dt / 3.6, self.capacity_mah
+        e, north, used = p[0], p[1], self.consumed_mah
         for _ in range(n):
             e += de
             north += dn
-            b = max(0.0, b - drain)
-        p[0], p[1], self.battery = e, north, b
+            used = min(cap, used + drain)
+        p[0], p[1], self.consumed_mah = e, north, used
         self.cruise_steps -= n
 
     def _demand(self) -> tuple[float, float, float]:
@@ -292,31 +298,45 @@ class Copter:
             return True
         return False
 
-    def _drain(self, dt: float, airborne: bool) -> None:
-        cfg = self.config
-        rate = 1.0 if airborne else cfg.battery_ground_fraction
-        self.battery = max(0.0, self.battery - rate * dt / cfg.battery_endurance_s)
+    def _drain(self, dt: float) -> None:
+        """One step's charge at the current drawn now (the same arithmetic as ``cruise``)."""
+        self.consumed_mah = min(self.capacity_mah, self.consumed_mah + self.current_a * dt / 3.6)
 
     def idle_on_ground(self, dt: float, n: int = 1) -> None:
-        """``n`` steps parked; armed with motors spinning that is a small drain."""
-        if self.motors and self.landed:
+        """``n`` steps parked: armed with motors at idle, or disarmed (the electronics' trickle)."""
+        if self.landed:
+            drain, cap, used = self.current_a * dt / 3.6, self.capacity_mah, self.consumed_mah
             for _ in range(n):
-                self._drain(dt, airborne=False)
+                used = min(cap, used + drain)
+            self.consumed_mah = used
 
     # --- what the sensors report -------------------------------------------------------------
     @property
+    def battery(self) -> float:
+        """State of charge, 0..1."""
+        return max(0.0, 1.0 - self.consumed_mah / self.capacity_mah)
+
+    @battery.setter
+    def battery(self, fraction: float) -> None:
+        self.consumed_mah = self.capacity_mah * (1.0 - min(1.0, max(0.0, fraction)))
+
+    @property
     def voltage(self) -> float:
-        cfg = self.config
-        return cfg.battery_empty_v + (cfg.battery_full_v - cfg.battery_empty_v) * self.battery
+        """The pack's voltage as the autopilot measures it: resting voltage minus the sag under load."""
+        return self.config.battery.voltage(self.battery, self.current_a)
 
     @property
     def current_a(self) -> float:
-        """Battery current, A: the capacity over the endurance while flying, a trickle otherwise."""
-        cfg = self.config
+        """Battery current now, A: hover, plus drag growing with the horizontal speed squared and a
+        term with the climb rate; idle currents on the ground (armed, or disarmed)."""
+        pack = self.config.battery
         if not self.motors:
-            return 0.0
-        hover = cfg.battery_capacity_mah / 1000.0 / (cfg.battery_endurance_s / 3600.0)
-        return hover if not self.landed else hover * cfg.battery_ground_fraction
+            return pack.idle_current_a
+        if self.landed:
+            return pack.armed_current_a
+        v = self.vel
+        drag = self._drag_a * (v[0] * v[0] + v[1] * v[1])
+        return pack.hover_current_a + drag + self._climb_a * max(0.0, v[2])
 
     def gps_offset(self, rng: np.random.Generator | None, now_s: float = 0.0) -> tuple[float, float, float]:
         """Error added to a position reported at ``now_s``; zero (and no draw) when GPS noise is off.

@@ -148,8 +148,14 @@ class Fleet:
             for k, (spec, seq) in enumerate(zip(specs, seeds, strict=True)):
                 sensor_seq, gps_seq, link_seq = seq.spawn(3)
                 phase = (k * 0.6180339887498949) % 1.0  # golden-ratio spread: no two vehicles in step
+                copter = config.autopilot.copter
+                pack = copter.battery.for_vehicle(spec.sysid)  # the mission may give one its own pack
                 ap_cfg = replace(
-                    config.autopilot, sysid=spec.sysid, min_stream_interval_s=floor, stream_phase=phase
+                    config.autopilot,
+                    sysid=spec.sysid,
+                    min_stream_interval_s=floor,
+                    stream_phase=phase,
+                    copter=copter if pack is copter.battery else replace(copter, battery=pack),
                 )
                 home = HomeFrame(spec.home.latitude, spec.home.longitude, spec.home.altitude)
                 sensor = GasSensor(plume, self.sensor_model, np.random.default_rng(sensor_seq))
@@ -386,7 +392,7 @@ class Fleet:
         with self._lock:
             self.vehicles[sysid].killed = True
 
-    def force_low_battery(self, sysid: int, fraction: float = 0.15) -> None:
+    def force_low_battery(self, sysid: int, fraction: float = 0.05) -> None:
         with self._lock:
             self.vehicles[sysid].autopilot.force_low_battery(fraction)
 
@@ -431,6 +437,7 @@ def fleet_from_mission(
         max_speed=mission.swarm.speed,
         gps_noise_m=nav.gps_error_m if gps_noise_m is None else gps_noise_m,
         gps_correlation_s=nav.gps_correlation_s,
+        battery=sim.battery if sim is not None else config.autopilot.copter.battery,
     )
     ap = replace(config.autopilot, copter=copter, gas=gas or config.autopilot.gas)
     plume = gas_field(sim, field_rng(config.seed, 0), mission.area) if sim is not None else None

@@ -13,6 +13,7 @@ from planner.engine.config import SearchConfig
 from planner.engine.geometry import Rect
 from planner.mission.geo import CMAC, GeoPoint
 from planner.mission.links import endpoint_key, expand_template
+from planner.world.battery import BatteryModel
 from planner.world.intermittent import IntermittentModel
 from planner.world.navigation import NavigationModel
 from planner.world.plume import PlumeModel, Source
@@ -162,7 +163,15 @@ class GroundStation:
     connect_timeout_s: Annotated[float, Gt(0)] = 60.0
     """How long to wait for every vehicle's first heartbeat, wall-clock seconds."""
     low_battery_percent: Annotated[int, Ge(0), Le(100)] = 20
-    """A vehicle whose SYS_STATUS battery_remaining falls to this is sent home and leaves the search."""
+    """The hard floor: a vehicle whose SYS_STATUS battery_remaining falls to this is sent home and
+    leaves the search, whatever the reserve estimate says (or when there is none)."""
+    land_reserve_percent: Annotated[float, Ge(0), Le(100)] = 20.0
+    """The charge a vehicle must still have when it has landed at home, percent: it is sent home
+    when its battery_remaining less what it needs to get home and land falls to this
+    (planner/fleets/battery.py)."""
+    reserve_factor: Annotated[float, Ge(1), Le(10)] = 1.25
+    """The charge the estimate says the way home takes is multiplied by this (headwind, a detour,
+    a current that rises as the voltage falls)."""
     signing_key_file: Annotated[str, Len(1, 4096)] | None = None
     """MAVLink 2 signing key: a file of 64 hex characters, relative to the mission file's folder."""
     signing_key_env: Annotated[str, Len(1, 200)] | None = None
@@ -207,6 +216,9 @@ class Simulation:
     sensor: SensorModel = SensorModel()
     navigation: NavigationModel = NavigationModel()
     """GPS error and imperfect arrival of the simulated vehicles (default: perfect)."""
+    battery: BatteryModel = BatteryModel()
+    """The mock vehicles' packs and current model (default: ArduCopter SITL's, about 7 minutes of
+    hover); ``[[simulation.battery.vehicles]]`` gives one vehicle a pack of its own."""
     speedup: Annotated[float, Gt(0), Le(10000)] = 50.0
     """Simulated seconds per wall-clock second for the mock vehicles."""
 
