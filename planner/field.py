@@ -82,12 +82,50 @@ class FieldResult:
             "vehicles_left_out": {str(s): n for s, n in sorted(self.fleet.left_out.items())},
             "vehicles_landed": sorted(s for s, t in self.fleet.trackers.items() if not t.armed),
             "achieved_speedup": self.fleet.achieved_speedup(),
+            "flight_time_s": self.fleet.flight_time_s(),
+            "per_vehicle": {str(s): self._vehicle(s) for s in sorted(self.fleet.links)},
             "ground_station": self.fleet.counters(),
         }
         if mission.simulation is not None:
             plume = mean_plume(mission.simulation)
             result["success"] = bool(requirement_for(mission, plume)(self.engine))
         return result
+
+    def landed_reason(self, sysid: int) -> str:
+        """Why the vehicle came down: what took it out of the search, else how the mission ended."""
+        fleet, t = self.fleet, self.fleet.trackers[sysid]
+        if sysid in fleet.watchdog.reasons:
+            return fleet.watchdog.reasons[sysid]
+        if sysid in fleet.lost:
+            return "lost"
+        if t.armed:
+            return "not landed"
+        if t.takeoff_s is None:
+            return "never took off"
+        return "mission complete" if self.outcome is not None else f"brought home: {self.stopped_by}"
+
+    def _vehicle(self, sysid: int) -> dict:
+        """One vehicle's flight and battery, on its own clock and from its own reports."""
+        t = self.fleet.trackers[sysid]
+        first, last = t.battery_first, t.battery_at_landing
+        if last is None and t.landed_s is None:
+            last = t.battery_remaining  # still up, or lost: its latest report
+        used_mah = None
+        end_mah = t.consumed_at_landing if t.landed_s is not None else t.consumed_mah
+        if t.consumed_first is not None and end_mah is not None:
+            used_mah = end_mah - t.consumed_first
+        flight = None if t.takeoff_s is None or t.landed_s is None else t.landed_s - t.takeoff_s
+        return {
+            "landed_reason": self.landed_reason(sysid),
+            "battery_start_percent": first,
+            "battery_at_landing_percent": t.battery_at_landing,
+            "battery_used_percent": None if first is None or last is None else first - last,
+            "battery_used_mah": used_mah,
+            "battery_capacity_mah": t.capacity_mah,
+            "takeoff_s": t.takeoff_s,
+            "landed_s": t.landed_s,
+            "flight_s": flight,
+        }
 
 
 _LOCAL_PORT = re.compile(r"^vehicle (\d+): .*\(local [\d.]+:(\d+)\)")

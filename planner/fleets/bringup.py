@@ -43,6 +43,8 @@ def connect(fleet: MavlinkFleet) -> None:
                 asked[sysid] = asked.get(sysid, 0) + 1
                 for msg in protocol.request_streams(sysid, fallback=asked[sysid] > 2):
                     fleet.send(sysid, msg)
+                for msg in protocol.battery_info(sysid):
+                    fleet.send(sysid, msg)
         missing = [s for s, t in fleet.trackers.items() if not t.has_position]
         if not missing:
             fleet.watchdog.connected()

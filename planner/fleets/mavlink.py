@@ -93,7 +93,7 @@ class MavlinkFleet:
                 link.peer.sysid = sysid
         self.trackers = {s: VehicleTracker(s, flight.gas_message, flight.max_gas_reading) for s in self.links}
         self.clock = FleetClock(list(self.links))
-        self.watchdog = Watchdog(self.trackers, self.clock, self.send, self.events, ground_station)
+        self.watchdog = Watchdog(self.trackers, self.clock, self.send, self.events, ground_station, speed_m_s)
         self.layer = {s: k % flight.layers for k, s in enumerate(self.links)}
         self.altitude = {s: flight.layer_altitude(k) for k, s in enumerate(self.links)}
         unbounded = Rect(-math.inf, math.inf, -math.inf, math.inf)
@@ -113,6 +113,10 @@ class MavlinkFleet:
             0,
         )
         self.counts.update(fence_adjusted=0, separation_moved=0)
+        self.takeoff_fleet_s: dict[int, float] = {}
+        """The fleet clock when each vehicle was first seen airborne."""
+        self.landed_fleet_s: dict[int, float] = {}
+        """The fleet clock when each vehicle was seen disarmed after its flight (while it is down)."""
         self.left_out: dict[int, int] = {}
         """Generations each vehicle was heard in but came back from without a reading."""
         self._refusals: dict[int, list[protocol.Message]] = {}
@@ -202,11 +206,27 @@ class MavlinkFleet:
                     self._refusals.setdefault(sysid, []).append(msg)
             if tracker.time_s is not None:
                 self.clock.report(sysid, tracker.time_s, wall)
+            self._note_flight(sysid, tracker)
         if wall - self._last_gcs_heartbeat >= 1.0:
             self._last_gcs_heartbeat = wall
             for link in self.links.values():
                 link.send(protocol.heartbeat())
         self.watchdog.check(heartbeats, wall)
+
+    def _note_flight(self, sysid: int, t: VehicleTracker) -> None:
+        """Takeoffs and landings on the fleet clock: the vehicles' clocks need not share an epoch."""
+        if t.takeoff_s is not None and sysid not in self.takeoff_fleet_s:
+            self.takeoff_fleet_s[sysid] = self.clock.elapsed(self.links)
+        if t.landed_s is None:
+            self.landed_fleet_s.pop(sysid, None)
+        elif sysid not in self.landed_fleet_s:
+            self.landed_fleet_s[sysid] = self.clock.elapsed(self.links)
+
+    def flight_time_s(self) -> float | None:
+        """From the first takeoff to the last landing, on the fleet clock; None until one landed."""
+        if not self.takeoff_fleet_s or not self.landed_fleet_s:
+            return None
+        return max(self.landed_fleet_s.values()) - min(self.takeoff_fleet_s.values())
 
     def _answer_timesync(self, sysid: int, msg: protocol.Message) -> None:
         """Answer a vehicle's TIMESYNC request as MAVLink's time-synchronisation protocol asks

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+from planner.fleets.battery import ground_distance_m, percent_per_s, reserve
 from planner.fleets.leg import RESEND_S
 from planner.mavlink import protocol
 from planner.mavlink.clock import FleetClock
@@ -40,8 +41,11 @@ class Watchdog:
         send: Callable[[int, protocol.Message], None],
         events: Callable[[str], None],
         gs: GroundStation,
+        speed_m_s: float = 1.0,
     ) -> None:
         self.trackers = trackers
+        self.speed = speed_m_s
+        """The mission's speed, which RTL is assumed to fly home at."""
         self.clock = clock
         self.send = send
         self.events = events
@@ -50,6 +54,13 @@ class Watchdog:
         self.ever_lost: set[int] = set()
         self.retired: set[int] = set()
         """Vehicles sent home for a low battery or gone into RTL/LAND by themselves: out for good."""
+        self.reasons: dict[int, str] = {}
+        """Why each retired vehicle left the search: "battery reserve", "low battery" or "RTL/LAND
+        by itself" (the result's landed_reason)."""
+        self._judged: dict[int, int] = {}
+        """The battery report each vehicle's reserve was last judged on (one decision per report)."""
+        self._info_asked: dict[int, float] = {}
+        """Each vehicle's own time when BATT_CAPACITY and HOME_POSITION were last asked for again."""
         self.rejoined: set[int] = set()
         """Heard again since the fleet last reported; taken by the next report."""
         self.homing_all = False
@@ -103,7 +114,8 @@ class Watchdog:
                 self.events(f"vehicle {sysid}: heard again, back in the search")
 
     def _check_retiring(self) -> None:
-        """Low battery: send it home; RTL/LAND taken by itself: let it go. Either leaves the search."""
+        """Battery at its reserve or the hard floor: send it home; RTL/LAND taken by itself: let it
+        go. Either leaves the search."""
         for sysid, sent in self._sent_home.items():  # until the vehicle shows RTL (links lose packets)
             t = self.trackers[sysid]
             now = t.time_s or 0.0
@@ -115,19 +127,67 @@ class Watchdog:
         for sysid, t in self.trackers.items():
             if sysid in self.lost or sysid in self.retired or not t.armed:
                 continue
-            low = t.battery_remaining is not None and t.battery_remaining <= self.gs.low_battery_percent
-            if low:
+            battery = self._battery_verdict(sysid, t)
+            if battery is not None:
+                reason, text = battery
                 self.retired.add(sysid)
-                self.events(
-                    f"vehicle {sysid}: battery at {t.battery_remaining}%, sent home (RTL), left the search"
-                )
+                self.reasons[sysid] = reason
+                self.events(f"vehicle {sysid}: {text}, sent home (RTL), left the search")
                 self._sent_home[sysid] = t.time_s or 0.0
                 self.send(sysid, protocol.set_mode(sysid, protocol.RTL))
             elif t.custom_mode in RETIRING_MODES:
                 self.retired.add(sysid)
+                self.reasons[sysid] = "RTL/LAND by itself"
                 self.events(
                     f"vehicle {sysid}: switched to {mode_name(t.custom_mode)} by itself, left the search"
                 )
+
+    def _battery_verdict(self, sysid: int, t: VehicleTracker) -> tuple[str, str] | None:
+        """("low battery" | "battery reserve", the event's words) when the vehicle must go home now.
+
+        The hard floor (``low_battery_percent``) on every look; the reserve (``battery.reserve``)
+        once per battery report, in flight, when the vehicle's current, capacity and home are known
+        (without its current or BATT_CAPACITY: from the rate its battery_remaining fell since the
+        first report, once it fell 5 %)."""
+        gs, left = self.gs, t.battery_remaining
+        if left is None:
+            return None
+        if left <= gs.low_battery_percent:
+            return "low battery", f"battery at {left}%"
+        if self._judged.get(sysid) == t.battery_reports or t.takeoff_s is None or t.landed_s is not None:
+            return None
+        self._judged[sysid] = t.battery_reports
+        draw = self._draw_percent_per_s(t)
+        if draw is None or t.home is None or t.lat is None or t.lon is None:
+            return None
+        distance = ground_distance_m(t.lat, t.lon, *t.home)
+        height = t.relative_alt or 0.0
+        need = reserve(
+            left,
+            draw,
+            distance,
+            height,
+            self.speed,
+            gs.land_reserve_percent,
+            gs.reserve_factor,
+            protocol.BATTERY_REPORT_S,
+        )
+        if not need.go_home:
+            return None
+        return "battery reserve", (
+            f"battery at {left}%, needs {need.need_percent:.1f}% to get home from {distance:.0f} m "
+            f"and {height:.0f} m up ({need.time_home_s:.0f} s) and land with {gs.land_reserve_percent:g}%"
+        )
+
+    @staticmethod
+    def _draw_percent_per_s(t: VehicleTracker) -> float | None:
+        draw_a = t.draw_a
+        if draw_a is not None and t.capacity_mah is not None:
+            return percent_per_s(draw_a, t.capacity_mah)
+        if t.battery_first is None or t.battery_remaining is None or t.takeoff_s is None:
+            return None
+        fell, flown = t.battery_first - t.battery_remaining, (t.time_s or 0.0) - t.takeoff_s
+        return fell / flown if fell >= 5 and flown > 0 else None
 
     def _keep_streams(self) -> None:
         """Ask again for the streams of a vehicle that is heard but stopped sending one of them.
@@ -152,6 +212,12 @@ class Watchdog:
             wanted = ["GLOBAL_POSITION_INT", "SYS_STATUS"]
             if t.guided and t.armed:
                 wanted.append("POSITION_TARGET_GLOBAL_INT")
+            if (t.capacity_mah is None or not t.home_reported) and (
+                now - self._info_asked.get(sysid, -1e18) > STREAM_STALE_S
+            ):
+                self._info_asked[sysid] = now
+                for msg in protocol.battery_info(sysid):
+                    self.send(sysid, msg)
             since = asked.setdefault(sysid, now)
             stale = frozen or any(now - t.heard_at.get(k, since) > STREAM_STALE_S for k in wanted)
             if stale and (now - since > STREAM_STALE_S or frozen):

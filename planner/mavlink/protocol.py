@@ -18,11 +18,15 @@ STREAMS_HZ = {
     mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 4.0,
     mav.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT: 2.0,
     mav.MAVLINK_MSG_ID_SYS_STATUS: 0.2,
+    mav.MAVLINK_MSG_ID_BATTERY_STATUS: 0.2,
 }
 """What the planner asks every vehicle to stream (ArduCopter streams nothing until asked): no more,
 since every extra stream costs radio bandwidth and, against a sped-up simulator, CPU. SYS_STATUS
 carries battery_remaining, which sends a vehicle home before its battery failsafe must; every 5 s
-is plenty for a battery and keeps a sped-up fleet of mocks from crowding the ground station."""
+is plenty for a battery and keeps a sped-up fleet of mocks from crowding the ground station.
+BATTERY_STATUS carries the charge consumed in mAh, for the result's battery used."""
+BATTERY_REPORT_S = 1.0 / STREAMS_HZ[mav.MAVLINK_MSG_ID_SYS_STATUS]
+"""Seconds between battery reports: a decision taken on them may be this late."""
 
 
 def heartbeat() -> Message:
@@ -47,6 +51,15 @@ def request_streams(target: int, fallback: bool = False) -> list[Message]:
         for stream, hz in ((mav.MAV_DATA_STREAM_POSITION, 4), (mav.MAV_DATA_STREAM_EXTENDED_STATUS, 2)):
             out.append(mav.MAVLink_request_data_stream_message(target, AUTOPILOT_COMPONENT, stream, hz, 1))
     return out
+
+
+def battery_info(target: int) -> list[Message]:
+    """Ask for what the battery reserve needs besides the streams: BATT_CAPACITY (the pack the
+    percentages are of) and HOME_POSITION (where RTL goes)."""
+    return [
+        mav.MAVLink_param_request_read_message(target, AUTOPILOT_COMPONENT, b"BATT_CAPACITY", -1),
+        command(target, mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_HOME_POSITION),
+    ]
 
 
 def change_speed(target: int, speed_m_s: float) -> Message:

@@ -51,6 +51,29 @@ class VehicleTracker:
     status_texts: list[str] = field(default_factory=list)
     battery_remaining: int | None = None
     """SYS_STATUS battery_remaining, percent (None until reported or when the autopilot sends -1)."""
+    battery_reports: int = 0
+    """SYS_STATUS messages taken: the watchdog decides on each new one."""
+    current_a: float | None = None
+    """SYS_STATUS current_battery, A (None until reported or when the autopilot sends -1)."""
+    current_avg_a: float | None = None
+    """The current smoothed over the reports in flight (a mean that one quiet report cannot lower)."""
+    consumed_mah: float | None = None
+    """BATTERY_STATUS current_consumed, mAh since the autopilot booted."""
+    capacity_mah: float | None = None
+    """The autopilot's BATT_CAPACITY (PARAM_VALUE), mAh."""
+    home: tuple[float, float] | None = None
+    """Where RTL goes: HOME_POSITION (lat, lon), else where the vehicle was when it armed."""
+    home_reported: bool = False
+    """``home`` came from HOME_POSITION, not from where it armed."""
+    battery_first: int | None = None
+    """battery_remaining in the first report heard."""
+    consumed_first: float | None = None
+    takeoff_s: float | None = None
+    """The vehicle's clock when it was first seen armed and 0.5 m above home."""
+    landed_s: float | None = None
+    """The vehicle's clock when it was seen disarmed after its flight (None while it flies)."""
+    battery_at_landing: int | None = None
+    consumed_at_landing: float | None = None
     heard_at: dict[str, float] = field(default_factory=dict)
     """The vehicle's own time when each message type was last heard (how a stream stop is noticed)."""
     received: int = 0
@@ -74,12 +97,22 @@ class VehicleTracker:
                 )
             self.last_heartbeat_wall = wall
             self.custom_mode = msg.custom_mode
-            self.armed = bool(msg.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
+            armed = bool(msg.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
+            if armed and not self.armed:
+                self.landed_s = None
+                if not self.home_reported and self.lat is not None and self.lon is not None:
+                    self.home = (self.lat, self.lon)  # ArduCopter sets home where it arms
+            elif not armed and self.armed and self.takeoff_s is not None:
+                self.landed_s = self.time_s
+                self.battery_at_landing, self.consumed_at_landing = self.battery_remaining, self.consumed_mah
+            self.armed = armed
             self.system_status = msg.system_status
         elif kind == "GLOBAL_POSITION_INT":
             self.time_s = msg.time_boot_ms / 1000.0
             self.lat, self.lon = msg.lat / 1e7, msg.lon / 1e7
             self.alt_amsl, self.relative_alt = msg.alt / 1000.0, msg.relative_alt / 1000.0
+            if self.takeoff_s is None and self.armed and self.relative_alt >= 0.5:
+                self.takeoff_s = self.time_s
         elif kind == "POSITION_TARGET_GLOBAL_INT":
             self.time_s = max(self.time_s or 0.0, msg.time_boot_ms / 1000.0)
             self.target = (
@@ -103,6 +136,27 @@ class VehicleTracker:
                 del self.gas[:-1024]
         elif kind == "SYS_STATUS":
             self.battery_remaining = msg.battery_remaining if msg.battery_remaining >= 0 else None
+            self.current_a = msg.current_battery / 100.0 if msg.current_battery >= 0 else None
+            self.battery_reports += 1
+            if self.battery_first is None:
+                self.battery_first = self.battery_remaining
+            if self.current_a is not None and self.armed and (self.relative_alt or 0.0) >= 0.5:
+                avg = self.current_avg_a
+                self.current_avg_a = self.current_a if avg is None else 0.7 * avg + 0.3 * self.current_a
+            if self.landed_s is not None:  # on the ground after the flight: the latest is the landing's
+                self.battery_at_landing = self.battery_remaining
+        elif kind == "BATTERY_STATUS":
+            if msg.id == 0 and msg.current_consumed >= 0:
+                self.consumed_mah = float(msg.current_consumed)
+                if self.consumed_first is None:
+                    self.consumed_first = self.consumed_mah
+                if self.landed_s is not None:
+                    self.consumed_at_landing = self.consumed_mah
+        elif kind == "PARAM_VALUE":
+            if _name(msg.param_id) == "BATT_CAPACITY" and math.isfinite(msg.param_value):
+                self.capacity_mah = float(msg.param_value) if msg.param_value > 10 else None
+        elif kind == "HOME_POSITION":
+            self.home, self.home_reported = (msg.latitude / 1e7, msg.longitude / 1e7), True
         elif kind == "COMMAND_ACK":
             self.acks[msg.command] = msg.result
         elif kind == "STATUSTEXT":
@@ -126,6 +180,13 @@ class VehicleTracker:
         if self.alt_amsl is None or self.relative_alt is None:
             return None
         return self.alt_amsl - self.relative_alt
+
+    @property
+    def draw_a(self) -> float | None:
+        """The current to plan with: the latest report or the smoothed one, whichever is larger."""
+        if self.current_a is None:
+            return self.current_avg_a
+        return max(self.current_a, self.current_avg_a or 0.0)
 
     @property
     def guided(self) -> bool:
