@@ -133,7 +133,7 @@ def test_killed_vehicles_are_logged_lost_and_a_low_battery_is_sent_home(mission,
         if generation.targets.generation == 2:
             for sysid in killed:
                 mock.kill(sysid)
-            mock.force_low_battery(9, 0.15)
+            mock.force_low_battery(9, 0.155)  # ArduPilot truncates battery_remaining: 15 %
 
     try:
         path = tmp_path / "losses.mcap"
