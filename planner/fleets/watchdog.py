@@ -21,10 +21,11 @@ from planner.mission.schema import GroundStation
 
 WALL_SILENCE_FACTOR = 3.0
 DEAF_WALL_S = 0.5
-"""A ground station that read none of its links for this long (wall time: its own process held up
-by a full log pipe, a starved CPU, a slow generation) restarts every vehicle's silence count: the
-vehicles' frames sent meanwhile may have been dropped by its full sockets, which says nothing about
-the vehicles. A vehicle really gone is found one heartbeat timeout later."""
+"""A ground station that read none of its links for this long (its own process held up: a full log
+pipe, a starved CPU, a laptop's sleep) counts the spell (``ground_station_held_up``) and starts the
+wall-clock silence cap afresh. Silence on the fleet clock needs no such help: a vehicle's clock
+counts at most ``MAX_STEP_S`` between two of its reports (planner/mavlink/clock.py), and a vehicle
+whose frames wait unread on its link is never lost."""
 STREAM_STALE_S = 12.0
 """A stream asked for and not heard for this long (fleet clock; over twice the slowest asked for,
 SYS_STATUS every 5 s) is asked for again: a lost
@@ -97,13 +98,9 @@ class Watchdog:
         self._heartbeats.note(heartbeats)
         if deaf_s > DEAF_WALL_S:
             self.deaf_spells += 1
-            self._heartbeats.note(s for s in self.trackers if s not in self.lost)
             self._heard_wall = wall
             if deaf_s >= 2 * DEAF_WALL_S:
-                self.events(
-                    f"ground station held up {deaf_s:.1f} s without reading its links: "
-                    "every vehicle's silence counted afresh"
-                )
+                self.events(f"ground station held up {deaf_s:.1f} s without reading its links")
         self._check_lost(wall, waiting or set())
         self._check_retiring()
         self._keep_streams()

@@ -19,6 +19,12 @@ import numpy as np
 
 REBOOT_S = 1.0
 """A vehicle's time going back by more than this is a reboot: its progress carries on from there."""
+MAX_STEP_S = 2.0
+"""A vehicle's time moving more than this between two of its reports counts as this much: frames
+were lost on the way (a ground station held up while its full sockets dropped them, a link dropping
+a burst). Its telemetry reports time several times a second, so this never bites a flowing link;
+without it the first vehicles read after a ground station stall leapt the fleet clock by minutes
+and every vehicle not yet read was "silent" for that long."""
 
 Mark = np.ndarray
 """Every vehicle's progress at one moment, to measure from (``FleetClock.mark``)."""
@@ -45,7 +51,7 @@ class FleetClock:
             if self._start_wall is None:
                 self._start_wall = wall_s
         elif time_s > latest:
-            self._progress[k] += time_s - latest
+            self._progress[k] += min(time_s - latest, MAX_STEP_S)
             self._latest[k] = time_s
             self._last_wall = wall_s
 
