@@ -9,7 +9,9 @@ Each mission is the main job exactly as a user runs it: ``planner run MISSION --
 by ``success`` in its result JSON (the engine issue's strict rule against the simulated sources).
 ``--hogs N`` runs N ``python3 -c 'while True: pass'`` beside every mission, started before it and
 ended after it. Prints one line per mission and the totals: successes with a 95% Wilson interval,
-median and largest wall time, median mission time (the vehicles' clock) and the achieved speed-up.
+median and largest wall time, median mission time (the vehicles' clock), the achieved speed-up,
+the flight time (first takeoff to last landing) and the last declaration's mission time with their
+quartiles, and the lowest battery any vehicle landed with.
 
 ``--compare-speedups`` flies one seed at each speed-up and prints the mission time on the vehicles'
 clock, the declarations and the achieved speed-up side by side, with the largest spread of the
@@ -81,12 +83,32 @@ def describe(seed: int, data: dict | None, wall: float) -> str:
     pace = data.get("achieved_speedup") or 0.0
     left = sum((data.get("vehicles_left_out") or {}).values())
     landed = len(data.get("vehicles_landed", []))
+    flight = (data.get("flight_time_s") or 0.0) / 60
+    last = (data.get("last_declaration_s") or 0.0) / 60
+    low = lowest_landing_battery(data)
+    battery = "-" if low is None else f"{low:.0f}%"
     return (
         f"seed {seed}: {'success' if data.get('success') else 'FAILED '} {len(data['sources'])} sources, "
-        f"{data['generations']} generations, mission time {minutes:.1f} min, achieved {pace:.1f}x, "
+        f"{data['generations']} generations, mission time {minutes:.1f} min, flight time {flight:.1f} min, "
+        f"last declaration {last:.1f} min, lowest battery at landing {battery}, achieved {pace:.1f}x, "
         f"lost {data['vehicles_lost']}, left out {left}, landed {landed}/{len(data['vehicles'])}, "
         f"wall {wall:.1f} s, {data['stopped_by']}"
     )
+
+
+def lowest_landing_battery(data: dict) -> float | None:
+    """The lowest battery_remaining any vehicle landed with (None: none reported)."""
+    levels = [
+        v["battery_at_landing_percent"]
+        for v in (data.get("per_vehicle") or {}).values()
+        if v.get("battery_at_landing_percent") is not None
+    ]
+    return min(levels) if levels else None
+
+
+def quartiles(values: list[float]) -> str:
+    q1, q2, q3 = statistics.quantiles(values, n=4) if len(values) > 1 else (values[0],) * 3
+    return f"median {q2:.1f}, quartiles {q1:.1f}-{q3:.1f}"
 
 
 def missions(args: argparse.Namespace) -> None:
@@ -96,6 +118,7 @@ def missions(args: argparse.Namespace) -> None:
         flush=True,
     )
     walls, times, paces, successes = [], [], [], 0
+    flights, lasts, batteries = [], [], []
     for seed in range(args.first_seed, args.first_seed + args.missions):
         data, wall = run_mission(args.mission, seed, args.speedup, args.hogs)
         print(describe(seed, data, wall), flush=True)
@@ -107,6 +130,12 @@ def missions(args: argparse.Namespace) -> None:
             times.append(data["mission_time_s"])
         if data.get("achieved_speedup"):
             paces.append(data["achieved_speedup"])
+        if data.get("flight_time_s") is not None:
+            flights.append(data["flight_time_s"] / 60)
+        if data.get("last_declaration_s") is not None:
+            lasts.append(data["last_declaration_s"] / 60)
+        if lowest_landing_battery(data) is not None:
+            batteries.append(lowest_landing_battery(data))
     low, high = wilson_interval(successes, args.missions)
     print(
         f"\nsuccess {successes}/{args.missions} = {successes / args.missions:.0%} "
@@ -120,6 +149,13 @@ def missions(args: argparse.Namespace) -> None:
             f"achieved speed-up: median {statistics.median(paces):.1f}x "
             f"(min {min(paces):.1f}x, max {max(paces):.1f}x)"
         )
+    if flights:
+        print(f"flight time (first takeoff to last landing, vehicles' clock): {quartiles(flights)} min")
+    if lasts:
+        print(f"last declaration (mission time): {quartiles(lasts)} min")
+    if batteries:
+        typical = statistics.median(batteries)
+        print(f"lowest battery at landing: {min(batteries):.0f}% (median over missions {typical:.0f}%)")
 
 
 def compare(args: argparse.Namespace) -> None:

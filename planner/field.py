@@ -19,7 +19,7 @@ import time
 import traceback
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, TYPE_CHECKING
 
@@ -44,6 +44,13 @@ class FieldResult:
     engine: ClassicalCSA
     fleet: MavlinkFleet
     stopped_by: str
+    generation_end_s: dict[int, float] = field(default_factory=dict)
+    """Mission time (deployment and search, the vehicles' clock) at the end of each generation."""
+
+    def last_declaration_s(self) -> float | None:
+        """Mission time at the end of the generation that declared the last territory."""
+        declared = [t.generation for t in getattr(self.engine, "territories", [])]
+        return self.generation_end_s.get(max(declared)) if declared else None
 
     def to_dict(self, mission: Mission) -> dict:
         origin = mission.site.origin
@@ -63,6 +70,7 @@ class FieldResult:
                 }
             )
         outcome = self.outcome
+        completion = None if outcome is None else outcome.completion
         result = {
             "planner_version": __version__,
             "site": mission.site.name,
@@ -83,6 +91,14 @@ class FieldResult:
             "vehicles_landed": sorted(s for s, t in self.fleet.trackers.items() if not t.armed),
             "achieved_speedup": self.fleet.achieved_speedup(),
             "flight_time_s": self.fleet.flight_time_s(),
+            "last_declaration_s": self.last_declaration_s(),
+            "coverage": None
+            if completion is None
+            else {
+                "fraction": completion.coverage,
+                "unsampled_cells": completion.unsampled_cells,
+                "unexplained_gas_cells": completion.unexplained_cells,
+            },
             "per_vehicle": {str(s): self._vehicle(s) for s in sorted(self.fleet.links)},
             "ground_station": self.fleet.counters(),
         }
@@ -271,11 +287,21 @@ def fly(
         for sysid, link in fleet.links.items():
             link.sysid, link.tap = sysid, log.tap
     outcome, stopped_by = None, "error"
+    ends: dict[int, float] = {}
+    deploy = [0.0]
+
+    def timed(g: Generation) -> None:
+        if g.targets.generation == 0:
+            deploy[0] = g.report.elapsed_s
+        ends[g.targets.generation] = deploy[0] + g.search_time_s
+        if observer is not None:
+            observer(g)
+
     try:
         with _sigterm_as_interrupt():
             fleet.connect()
             fleet.prepare()
-            outcome = run_mission(engine, fleet, mission.stop, observer=observer)
+            outcome = run_mission(engine, fleet, mission.stop, observer=timed)
             stopped_by = outcome.stop_reason.value
     except Terminated:
         stopped_by = "terminated"
@@ -294,7 +320,7 @@ def fly(
     for sysid, link in fleet.links.items():
         if link.rejected:
             events(f"vehicle {sysid}: {link.rejected} incoming frames refused by signing")
-    result = FieldResult(outcome, engine, fleet, stopped_by)
+    result = FieldResult(outcome, engine, fleet, stopped_by, ends)
     events(f"ground station counters: {json.dumps(fleet.counters())}")
     if log is not None:
         log.result(result.to_dict(mission))

@@ -148,3 +148,15 @@ def print_sources(data: dict) -> None:
         f"{len(data['vehicles'])} vehicles, lost: {lost}{extra}; {data['generations']} generations, "
         f"mission time {minutes}{pace_text}{verdict}"
     )
+    flight, last = data.get("flight_time_s"), data.get("last_declaration_s")
+    coverage = data.get("coverage")
+    parts = []
+    if flight is not None:
+        parts.append(f"flight time {flight / 60:.1f} min (first takeoff to last landing)")
+    if last is not None:
+        parts.append(f"last source declared at {last / 60:.1f} min of mission time")
+    if coverage is not None:
+        unexplained = coverage["unexplained_gas_cells"]
+        parts.append(f"area covered {coverage['fraction']:.0%}, unexplained gas cells {unexplained}")
+    if parts:
+        Console(file=sys.stdout).print("; ".join(parts))
