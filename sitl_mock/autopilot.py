@@ -564,7 +564,8 @@ class Autopilot:
             c.hold()
         elif new == Mode.LAND:
             c.land()
-        elif new == Mode.RTL:
+        elif new == Mode.RTL:  # ArduCopter's RTL flies at WP_SPD, whatever DO_CHANGE_SPEED set
+            c.set_speeds(horizontal=self.param("WP_SPD"))
             self._rtl_alt = max(c.pos[2], self.param("RTL_ALT_M"))
             self._rtl_phase = "climb"
             c.goto(c.pos[0], c.pos[1], self._rtl_alt)

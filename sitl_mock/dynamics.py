@@ -18,12 +18,18 @@ from planner.world.noise import ou_start, ou_step
 GRAVITY = 9.80665
 
 
+ARDUCOPTER_WP_SPD = 10.0
+"""ArduCopter 4.8's WP_SPD default, m/s (arducopter-on-the-wire.md; WPNAV_SPEED 1000 cm/s)."""
+
+
 @dataclass(frozen=True)
 class CopterConfig:
     """Physical limits of the model; the speeds are the initial values of the matching parameters."""
 
     max_speed: float = 1.0
-    """Horizontal cruise speed, m/s (WP_SPD; the paper's 3600 m/h)."""
+    """Horizontal cruise speed, m/s (WP_SPD; the paper's 3600 m/h). A fleet from a mission starts
+    at ArduCopter's WP_SPD, ``ARDUCOPTER_WP_SPD``: the ground station sets the search speed by
+    DO_CHANGE_SPEED, and RTL flies home at WP_SPD again, as ArduCopter's does."""
     max_accel: float = 1.0
     """Horizontal acceleration limit, m/s^2."""
     climb_rate: float = 2.5

@@ -25,6 +25,7 @@ from planner.world.field import GasField
 from planner.world.navigation import NavigationModel
 from planner.world.sensor import SensorModel
 from sitl_mock.autopilot import Autopilot, AutopilotConfig, VehicleState
+from sitl_mock.dynamics import ARDUCOPTER_WP_SPD
 from sitl_mock.endpoint import Faults, Link, LinkSpec, SimClock
 from sitl_mock.frame import HomeFrame
 from sitl_mock.pace import Governor
@@ -434,7 +435,7 @@ def fleet_from_mission(
     nav = sim.navigation if sim is not None else NavigationModel()
     copter = replace(
         config.autopilot.copter,
-        max_speed=mission.swarm.speed,
+        max_speed=ARDUCOPTER_WP_SPD,
         gps_noise_m=nav.gps_error_m if gps_noise_m is None else gps_noise_m,
         gps_correlation_s=nav.gps_correlation_s,
         battery=sim.battery if sim is not None else config.autopilot.copter.battery,

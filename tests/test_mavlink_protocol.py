@@ -106,3 +106,19 @@ def test_commands_carry_arducopters_parameters():
     assert intervals[mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT] == pytest.approx(250_000)
     assert mav.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT in intervals
     assert protocol.heartbeat().type == mav.MAV_TYPE_GCS
+
+
+def test_the_speed_rtl_flies_home_at_comes_from_the_autopilots_parameters():
+    def param(name, value):
+        return from_vehicle(mav.MAVLink_param_value_message(name.encode(), value, 9, 1400, 0))
+
+    old = VehicleTracker(1)  # ArduCopter before 4.8: WPNAV_SPEED in cm/s, RTL_SPEED 0 = use it
+    assert old.rtl_speed_m_s is None
+    for name, value in (("WPNAV_SPEED", 500.0), ("RTL_SPEED", 0.0)):
+        old.handle(param(name, value), 0.0)
+    assert old.rtl_speed_m_s == 5.0
+    old.handle(param("RTL_SPEED", 300.0), 0.0)
+    assert old.rtl_speed_m_s == 3.0
+    new = VehicleTracker(1)  # 4.8: WP_SPD in m/s
+    new.handle(param("WP_SPD", 10.0), 0.0)
+    assert new.rtl_speed_m_s == 10.0

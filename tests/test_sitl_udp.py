@@ -149,6 +149,8 @@ def test_full_guided_flight_gas_and_rtl_over_udp(link: tuple[mavutil.mavfile, Fl
     home = fleet.state(1)
     target_en = (home.home_east + 30.0, home.home_north + 2.0)
     lat, lon, _ = (float(v) for v in to_geodetic(MISSION.site.origin, *target_en, 0.0))
+    gcs.mav.command_long_send(1, 1, R.MAV_CMD_DO_CHANGE_SPEED, 0, 1, 1.0, -1, 0, 0, 0, 0)  # the search speed
+    recv(gcs, "COMMAND_ACK", timeout=5, cond=f"COMMAND_ACK.command=={R.MAV_CMD_DO_CHANGE_SPEED}")
     sent_at = fleet.sim_time
     gcs.mav.set_position_target_global_int_send(
         0,
@@ -260,7 +262,7 @@ def test_param_mission_and_version_protocols(link: tuple[mavutil.mavfile, Fleet]
     while len(params) < first.param_count:
         m = recv(gcs, "PARAM_VALUE")
         params[m.param_id] = m.param_value
-    assert params["MAV_SYSID"] == 1 and params["WP_SPD"] == pytest.approx(MISSION.swarm.speed)
+    assert params["MAV_SYSID"] == 1 and params["WP_SPD"] == pytest.approx(10.0)  # ArduCopter 4.8's
     assert params["DISARM_DELAY"] == 10 and params["RTL_ALT_M"] == 15
     gcs.mav.param_set_send(1, 1, b"GAS_RATE_HZ", 2.0, R.MAV_PARAM_TYPE_REAL32)
     assert recv(gcs, "PARAM_VALUE", cond='PARAM_VALUE.param_id=="GAS_RATE_HZ"').param_value == 2.0

@@ -20,6 +20,8 @@ from planner.mavlink.vehicle import VehicleTracker
 from planner.mission.schema import GroundStation
 
 WALL_SILENCE_FACTOR = 3.0
+MAX_RTL_SPEED_M_S = 8.75
+"""The fastest a vehicle is assumed to fly home: ArduCopter SITL's top speed with WP_SPD 10 m/s."""
 DEAF_WALL_S = 0.5
 """A ground station that read none of its links for this long (its own process held up: a full log
 pipe, a starved CPU, a laptop's sleep) counts the spell (``ground_station_held_up``) and starts the
@@ -52,7 +54,7 @@ class Watchdog:
     ) -> None:
         self.trackers = trackers
         self.speed = speed_m_s
-        """The mission's speed, which RTL is assumed to fly home at."""
+        """The mission's speed: RTL's speed home when the vehicle has not told its own."""
         self.clock = clock
         self.send = send
         self.events = events
@@ -189,7 +191,7 @@ class Watchdog:
             draw,
             distance,
             height,
-            self.speed,
+            min(t.rtl_speed_m_s or self.speed, MAX_RTL_SPEED_M_S),
             gs.land_reserve_percent,
             gs.reserve_factor,
             protocol.BATTERY_REPORT_S,

@@ -55,9 +55,13 @@ def request_streams(target: int, fallback: bool = False) -> list[Message]:
 
 def battery_info(target: int) -> list[Message]:
     """Ask for what the battery reserve needs besides the streams: BATT_CAPACITY (the pack the
-    percentages are of) and HOME_POSITION (where RTL goes)."""
+    percentages are of), the speed RTL flies home at (RTL_SPEED cm/s, 0: the waypoint speed,
+    WP_SPD m/s in ArduCopter 4.8 or WPNAV_SPEED cm/s before; an autopilot ignores a name it does
+    not have) and HOME_POSITION (where RTL goes)."""
     return [
-        mav.MAVLink_param_request_read_message(target, AUTOPILOT_COMPONENT, b"BATT_CAPACITY", -1),
+        mav.MAVLink_param_request_read_message(target, AUTOPILOT_COMPONENT, name, -1)
+        for name in (b"BATT_CAPACITY", b"RTL_SPEED", b"WP_SPD", b"WPNAV_SPEED")
+    ] + [
         command(target, mav.MAV_CMD_REQUEST_MESSAGE, mav.MAVLINK_MSG_ID_HOME_POSITION),
     ]
 

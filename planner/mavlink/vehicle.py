@@ -12,6 +12,10 @@ from dataclasses import dataclass, field
 
 from planner.mavlink.protocol import GUIDED, Message, mav
 
+SPEED_PARAMS = {"RTL_SPEED": 0.01, "WP_SPD": 1.0, "WPNAV_SPEED": 0.01}
+"""ArduCopter's speed parameters RTL flies home at, and their units in m/s (4.8 renamed WPNAV_SPEED
+cm/s to WP_SPD m/s; RTL_SPEED 0 means the waypoint speed)."""
+
 
 @dataclass
 class GasSample:
@@ -61,6 +65,8 @@ class VehicleTracker:
     """BATTERY_STATUS current_consumed, mAh since the autopilot booted."""
     capacity_mah: float | None = None
     """The autopilot's BATT_CAPACITY (PARAM_VALUE), mAh."""
+    speeds: dict[str, float] = field(default_factory=dict)
+    """The autopilot's RTL and waypoint speed parameters heard (``SPEED_PARAMS``), m/s."""
     home: tuple[float, float] | None = None
     """Where RTL goes: HOME_POSITION (lat, lon), else where the vehicle was when it armed."""
     home_reported: bool = False
@@ -153,8 +159,11 @@ class VehicleTracker:
                 if self.landed_s is not None:
                     self.consumed_at_landing = self.consumed_mah
         elif kind == "PARAM_VALUE":
-            if _name(msg.param_id) == "BATT_CAPACITY" and math.isfinite(msg.param_value):
-                self.capacity_mah = float(msg.param_value) if msg.param_value > 10 else None
+            name, value = _name(msg.param_id), float(msg.param_value)
+            if name == "BATT_CAPACITY" and math.isfinite(value):
+                self.capacity_mah = value if value > 10 else None
+            elif name in SPEED_PARAMS and math.isfinite(value) and value >= 0:
+                self.speeds[name] = value * SPEED_PARAMS[name]
         elif kind == "HOME_POSITION":
             self.home, self.home_reported = (msg.latitude / 1e7, msg.longitude / 1e7), True
         elif kind == "COMMAND_ACK":
@@ -187,6 +196,11 @@ class VehicleTracker:
         if self.current_a is None:
             return self.current_avg_a
         return max(self.current_a, self.current_avg_a or 0.0)
+
+    @property
+    def rtl_speed_m_s(self) -> float | None:
+        """The horizontal speed RTL flies home at, from the autopilot's parameters (None: unknown)."""
+        return self.speeds.get("RTL_SPEED") or self.speeds.get("WP_SPD") or self.speeds.get("WPNAV_SPEED")
 
     @property
     def guided(self) -> bool:
