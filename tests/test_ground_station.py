@@ -132,12 +132,16 @@ def test_a_vehicle_that_never_answers_is_named(mission, tmp_path):
 
 
 def test_paper_four_source_mission_with_fifty_mock_vehicles():
-    """The README's main job, closed loop in CI: 50 vehicles, the stall rule cut to 30 generations
-    to keep it near half a minute (the in-process simulation succeeds in 98% of such missions)."""
+    """The README's main job, closed loop in CI: 50 vehicles, ended by the evidence stop rule."""
     import dataclasses
 
     mission = load_mission(ROOT / "missions" / "paper-4-sources.toml")
-    mission = dataclasses.replace(mission, stop=dataclasses.replace(mission.stop, stall_generations=30))
+    # In this process the mock's 50 Hz cap thins its telemetry on the vehicles' clock, so each
+    # generation takes twice the vehicle time it takes against `planner run`'s mock: a big pack, so
+    # that the search, not the battery, ends it (the battery is flown by benchmarks/closed_loop.py).
+    sim = mission.simulation
+    big_pack = dataclasses.replace(sim.battery, capacity_mah=200_000.0)
+    mission = dataclasses.replace(mission, simulation=dataclasses.replace(sim, battery=big_pack))
     # The mock shares this process (and its GIL) with the ground station: the old 50 Hz wall-clock
     # cap and no governor keep the test near its half minute. The mock's own rates, governed, are
     # flown by the determinism test above and by tests/test_busy_machine.py.

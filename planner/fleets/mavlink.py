@@ -123,6 +123,8 @@ class MavlinkFleet:
         self._local: dict[int, tuple[tuple[float | None, ...], tuple[float, float]]] = {}
         self._last_gcs_heartbeat = -math.inf
         self._last_read_done: float | None = None
+        self._leg_speed: float | None = None
+        """DO_CHANGE_SPEED sent with every target of this generation (``_speed_for``)."""
 
     # -- plumbing ------------------------------------------------------------------------------
 
@@ -304,6 +306,7 @@ class MavlinkFleet:
         positions, altitudes = self.safe_targets(ids, np.asarray(targets.positions, dtype=float)[rows])
         lat, lon = encode_inside(self.fence, self.origin, positions)
         legs: dict[int, Leg] = {}
+        self._leg_speed = self._speed_for(targets.generation)
         for k, rid in enumerate(ids):
             goal = (int(lat[k]) / 1e7, int(lon[k]) / 1e7, float(altitudes[k]))
             now = self.trackers[rid].time_s or 0.0
@@ -407,7 +410,19 @@ class MavlinkFleet:
                 f"({sorted(self.lost)[:10]}): ending the mission"
             )
 
+    def _speed_for(self, generation: int) -> float | None:
+        """The speed to set with this generation's targets: the transit speed for the deployment
+        out to the first targets, the search speed again for the first generation; None after."""
+        transit = self.flight.transit_speed
+        if transit is None or transit == self.speed or generation > 1:
+            return None
+        return transit if generation == 0 else self.speed
+
     def _send_target(self, sysid: int, goal: tuple[float, float, float]) -> None:
+        """The target, behind the leg's speed change if it has one (re-sent with it: the change is
+        not acknowledged before the target is)."""
+        if self._leg_speed is not None:
+            self.send(sysid, protocol.change_speed(sysid, self._leg_speed))
         time_ms = int((self.trackers[sysid].time_s or 0.0) * 1000)
         self.send(sysid, protocol.position_target(sysid, time_ms, *goal))
 

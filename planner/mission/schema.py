@@ -109,6 +109,11 @@ class Flight:
     """The GNSS receiver's horizontal position error from its datasheet, standard deviation per
     axis, metres (0: positions taken as exact). The engine is told it (``Mission.search_config``)
     and declares sources from several readings when it is above 0; never read from the simulation."""
+    transit_speed: Annotated[float, Gt(0), Le(20)] | None = 5.0
+    """Horizontal speed of the deployment flight from the launch out to the first targets, m/s
+    (DO_CHANGE_SPEED; the search speed ``swarm.speed`` is set again for generation 1). A copter's
+    pack lasts minutes: at the paper's 1 m/s the deployment alone took 45 s of 4.4 min. None: the
+    search speed throughout."""
     gas_message: Annotated[str, Len(1, 10)] = "GAS"
     """NAMED_VALUE_FLOAT name of the gas reading."""
     max_gas_reading: Annotated[float, Gt(0)] = 1e6
