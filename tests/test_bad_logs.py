@@ -94,10 +94,26 @@ def test_every_flipped_byte_is_reported_never_read_as_complete(full, tmp_path, c
     assert damaged >= len(offsets) // 2  # most flips are damage (CRC); some look like a cut (a length)
 
 
+def _middle_generation_chunk(path: Path) -> int:
+    """The offset of the chunk (from the log's own chunk index) holding the middle generation record."""
+    from mcap.reader import make_reader
+
+    with path.open("rb") as f:
+        reader = make_reader(f)
+        times = [m.log_time for _, _, m in reader.iter_messages(topics=["/planner/generation"])]
+        middle = times[len(times) // 2]
+        summary = reader.get_summary()
+        assert summary is not None
+        chunk = next(
+            c for c in summary.chunk_indexes if c.message_start_time <= middle <= c.message_end_time
+        )
+    return chunk.chunk_start_offset
+
+
 def test_a_damaged_log_recovers_past_the_damage_and_exports_what_precedes_it(full, tmp_path, capsys):
     data = full.read_bytes()
     full_log = read_log(full)
-    chunk = data.index(b"\x06", len(data) // 2)  # some byte in the middle: the chunk holding it fails
+    chunk = _middle_generation_chunk(full)  # a byte of the chunk that holds the middle generation
     flipped = bytearray(data)
     flipped[chunk + 40] ^= 0xFF
     log = tmp_path / "flipped.mcap"
