@@ -18,7 +18,9 @@ class Governor:
 
     Only round trips of requests sent after the last change count (those in flight measure the old
     speed-up); a decision needs ``min_samples`` of them and looks at the median of the last
-    ``window``. Above ``high_s`` the speed-up is multiplied by ``down`` (never below ``floor``,
+    ``window``. Above ``high_s`` the speed-up is multiplied by ``high_s / median`` (at most
+    ``down``, at least ``deep``: a mock asked for 200x beside a starved ground station comes down
+    in a few decisions, not in minutes of the vehicles' time and battery; never below ``floor``,
     1 or the requested speed-up if that is lower); under ``low_s`` by ``up`` (never above the
     requested one). Between the two bounds nothing changes: one step either way cannot cross the
     band (``up`` is smaller than ``high_s / low_s``), so a steady ground station does not make it
@@ -32,6 +34,7 @@ class Governor:
         low_s: float = 0.1,
         down: float = 0.8,
         up: float = 1.1,
+        deep: float = 0.25,
         window: int = 10,
         min_samples: int = 5,
     ) -> None:
@@ -45,6 +48,9 @@ class Governor:
         self.speedup = requested
         self.floor = min(1.0, requested)
         self.high_s, self.low_s, self.down, self.up = high_s, low_s, down, up
+        if not 0 < deep <= down:
+            raise ValueError("need 0 < deep <= down")
+        self.deep = deep
         self.min_samples = min_samples
         self._samples: deque[float] = deque(maxlen=window)
         self._since = -float("inf")
@@ -59,7 +65,8 @@ class Governor:
             return self.speedup
         median = statistics.median(self._samples)
         if median > self.high_s and self.speedup > self.floor:
-            new = max(self.floor, self.speedup * self.down)
+            factor = min(self.down, max(self.deep, self.high_s / median))
+            new = max(self.floor, self.speedup * factor)
         elif median < self.low_s and self.speedup < self.requested:
             new = min(self.requested, self.speedup * self.up)
         else:

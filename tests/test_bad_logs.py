@@ -104,9 +104,7 @@ def _middle_generation_chunk(path: Path) -> int:
         middle = times[len(times) // 2]
         summary = reader.get_summary()
         assert summary is not None
-        chunk = next(
-            c for c in summary.chunk_indexes if c.message_start_time <= middle <= c.message_end_time
-        )
+        chunk = next(c for c in summary.chunk_indexes if c.message_start_time <= middle <= c.message_end_time)
     return chunk.chunk_start_offset
 
 

@@ -22,9 +22,9 @@ def test_governor_lowers_the_speedup_on_long_round_trips_and_never_below_one() -
     t = feed(gov, 0.5, 4, 0.0)
     assert gov.speedup == 100.0  # too few samples to decide
     t = feed(gov, 0.5, 1, t)
-    assert gov.speedup == pytest.approx(80.0)
+    assert gov.speedup == pytest.approx(50.0)  # by the overshoot: 0.25 s / 0.5 s
     t = feed(gov, 0.5, 4, t)
-    assert gov.speedup == pytest.approx(80.0)  # a new decision needs new samples
+    assert gov.speedup == pytest.approx(50.0)  # a new decision needs new samples
     for _ in range(100):
         t = feed(gov, 0.5, 5, t)
     assert gov.speedup == 1.0
@@ -34,12 +34,12 @@ def test_governor_lowers_the_speedup_on_long_round_trips_and_never_below_one() -
 def test_governor_ignores_round_trips_of_requests_sent_before_its_last_change() -> None:
     gov = Governor(100.0)
     t = feed(gov, 2.0, 5, 0.0)
-    assert gov.speedup == pytest.approx(80.0)
+    assert gov.speedup == pytest.approx(25.0)  # 8x over the bound: down by the deepest step, 1/4
     changed_at = t - 1 + 2.0  # the fifth answer's arrival
     feed(gov, 3.0, 5, 0.0)  # late answers to requests sent before the change
-    assert gov.speedup == pytest.approx(80.0)
-    feed(gov, 2.0, 5, changed_at)
-    assert gov.speedup == pytest.approx(64.0)
+    assert gov.speedup == pytest.approx(25.0)
+    feed(gov, 0.3, 5, changed_at)
+    assert gov.speedup == pytest.approx(20.0)  # just over the bound: the gentle step, 0.8
 
 
 def test_governor_raises_back_to_the_requested_speedup_and_holds_in_the_band() -> None:
