@@ -7,7 +7,9 @@ A mission in the field has no ground truth. It may stop when two things hold at 
   read above the gas threshold somewhere;
 - **explained**: every cell read at or above the threshold is joined to a declared territory
   through cells that read at or above it (8-neighbours), so it lies on a declared source's
-  plume, not on a plume whose source has not been declared.
+  plume, not on a plume whose source has not been declared; and nothing joined to a territory
+  reads more than the territory does (a territory declared on a plume's tail, with its source
+  upwind still undeclared, explains nothing).
 
 Pure numpy over the told positions and readings: no clock, no socket, no plume. docs/algorithm.md
 ("Knowing when the search is done") states what it guarantees, assumes and how it fails.
@@ -110,9 +112,13 @@ class SearchEvidence:
         gas = free & (self.peak >= self.threshold)
         unexplained = 0
         if gas.any():
-            labels, _ = ndimage.label(gas | owned, structure=EIGHT_NEIGHBOURS)
-            explained = np.unique(labels[owned])
-            unexplained = int((gas & ~np.isin(labels, explained[explained > 0])).sum())
+            labels, count = ndimage.label(gas | owned, structure=EIGHT_NEIGHBOURS)
+            index = np.arange(1, count + 1)
+            inside = ndimage.maximum(np.where(owned, self.peak, -np.inf), labels, index)
+            outside = ndimage.maximum(np.where(gas, self.peak, -np.inf), labels, index)
+            # a component is explained when a territory is in it and no free cell of it reads more
+            explained = index[np.isfinite(inside) & (outside <= inside)]
+            unexplained = int((gas & ~np.isin(labels, explained)).sum())
         return Completion(
             unsampled_cells=int((free & ~sampled).sum()),
             unexplained_cells=unexplained,

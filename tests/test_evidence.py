@@ -57,11 +57,21 @@ def test_gas_without_a_territory_is_unexplained():
 def test_gas_joined_to_a_territory_through_gas_is_explained():
     ev = evidence()
     readings = np.zeros(len(CENTRES))
-    readings[[2, 3, 4]] = [2.0, 1.0, 0.5]  # cells (5, 1), (7, 1), (9, 1): a plume's streak
+    readings[[1, 2, 3, 4]] = [3.0, 2.0, 1.0, 0.5]  # the source's cell (3, 1), then its streak
     ev.observe(CENTRES, readings)
     territory = np.array([[3.0, 1.0]])  # a 2 m square on the cell at (3, 1): the streak touches it
     c = ev.assess(territory, 1.0)
     assert c.unexplained_cells == 0 and c.free_cells == 17 and c.done
+
+
+def test_a_territory_on_a_plumes_tail_does_not_explain_the_gas_upwind_of_it():
+    ev = evidence()
+    readings = np.zeros(len(CENTRES))
+    readings[[1, 2, 3, 4]] = [3.0, 2.0, 1.0, 0.5]  # the source at (3, 1), its streak downwind
+    ev.observe(CENTRES, readings)
+    tail = np.array([[9.0, 1.0]])  # declared where the streak reads 0.5
+    c = ev.assess(tail, 1.0)
+    assert c.unexplained_cells == 3 and not c.done
 
 
 def test_gas_cut_off_from_the_territory_by_clean_air_is_unexplained():
