@@ -255,13 +255,8 @@ class ExtendedCSA(ImprovedCSA):
         position far outside the area marks the nearest edge cell, not whatever cell an overflowing
         cast lands on); a position that is not finite marks nothing."""
         points = points[np.isfinite(points).all(axis=1)]
-        if len(points) == 0:
-            return
-        rows, cols = self._shape
-        scaled = np.floor((points - self.area.lower) / self._cell)
-        ix = np.clip(scaled[:, 0], 0, cols - 1).astype(int)
-        iy = np.clip(scaled[:, 1], 0, rows - 1).astype(int)
-        self.visited[iy, ix] = True
+        if len(points):
+            self.visited.flat[self._cell_index(points)] = True
 
     # -- where the robots fly ------------------------------------------------------------------
 
