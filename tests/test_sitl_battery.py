@@ -6,11 +6,11 @@ import dataclasses
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as R
+from test_sitl_autopilot import Sim, local_target, make
 
 from planner.mission.load import load_mission
 from planner.world.battery import BatteryModel, VehicleBattery
 from sitl_mock.fleet import FleetConfig, fleet_from_mission
-from tests.test_sitl_autopilot import Sim, local_target, make
 
 SITE = "tests/data/gs-two-sources.toml"
 
