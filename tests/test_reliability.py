@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import socket
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -154,6 +155,43 @@ def test_killed_vehicles_are_logged_lost_and_a_low_battery_is_sent_home(mission,
         assert any(e.startswith(f"vehicle {sysid}: lost") for e in log.events), sysid
     assert any(e.startswith("vehicle 9: battery at") for e in log.events)
     assert log.result["vehicles_lost"] == killed and log.result["ground_station"]["targets_sent"] > 0
+
+
+def test_a_vehicle_out_of_reach_while_the_others_land_is_waited_for_and_brought_home(mission):
+    """Its link cut as the homing begins and given back only once every other vehicle is on the
+    ground: the ground station must not end the mission (and call it lost) the moment the others
+    disarm, but listen on, hear it again, send it home and wait for it to land."""
+    mission = short(mission, 2)
+    mock = start_mock(mission, 4, speedup=10.0)
+    out_of_reach = 3
+    homing = threading.Event()
+
+    def event(line):
+        events.append(line)
+        if line.startswith("returning"):
+            mock.cut_link(out_of_reach, 1e9)
+            homing.set()
+
+    def give_back_when_the_others_landed():
+        others = [s for s in range(1, 5) if s != out_of_reach]
+        if homing.wait(120.0) and mock.wait_until(
+            lambda f: all(f.state(s).landed and not f.state(s).armed for s in others), 60.0
+        ):
+            mock.cut_link(out_of_reach, 0.0)
+
+    events: list[str] = []
+    restorer = threading.Thread(target=give_back_when_the_others_landed, daemon=True)
+    try:
+        restorer.start()
+        result = fly(mission, links_to(mock, 4), 1, events=event)
+        restorer.join(60.0)
+        assert all_home(mock, range(1, 5)), events[-20:]
+    finally:
+        mock.stop()
+    data = result.to_dict(mission)
+    assert any(f"vehicle {out_of_reach}: lost" in e for e in events), events
+    assert any(f"vehicle(s) [{out_of_reach}] lost while airborne" in e for e in events), events
+    assert data["vehicles_lost"] == [] and data["vehicles_lost_and_back"] == [out_of_reach]
 
 
 @pytest.mark.parametrize(
