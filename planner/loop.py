@@ -39,6 +39,8 @@ class Generation:
     search_time_s: float
     completion: Completion | None = None
     """The evidence stop rule's view after this generation (engines that declare sources)."""
+    vehicle_time_s: float | None = None
+    """The vehicles' search time so far, time on station included (``FlightReport.vehicle_s``)."""
 
 
 @dataclass(frozen=True)
@@ -56,6 +58,9 @@ class MissionOutcome:
     """Search time at which every cell outside the territories had first been sampled."""
     completion: Completion | None = None
     """The evidence at the end (engines that declare sources)."""
+    vehicle_time_s: float | None = None
+    """The search as the vehicles live it: their time from the first search target to the stop,
+    time on station included (asynchronous dispatch: the same as ``search_time_s``)."""
 
 
 Requirement = Callable[[ClassicalCSA], bool]
@@ -71,7 +76,7 @@ def run_mission(
 ) -> MissionOutcome:
     """Fly the search until the requirement (benchmarks only), the budget or a stall rule ends it."""
     budget_s = stop.flight_time_budget_h * 3600.0
-    search_time = deploy_time = distance = 0.0
+    search_time = deploy_time = distance = vehicle_time = 0.0
     covered_time: float | None = None
     last_progress, progress_mark = 0, _progress_mark(engine)
     reason = StopReason.MAX_GENERATIONS
@@ -90,8 +95,12 @@ def run_mission(
         except AreaExhausted:
             reason = StopReason.AREA_EXHAUSTED
             break
+        deploying = engine.generation < 0
         report = fleet.fly_to(targets)
-        lost = set(targets.robot_ids) - set(report.robot_ids)
+        if report.dropped is None:
+            lost = set(targets.robot_ids) - set(report.robot_ids)
+        else:
+            lost = set(report.dropped)
         if lost:
             engine.drop(sorted(lost))
         engine.tell(report.robot_ids, report.positions, report.readings)
@@ -100,16 +109,17 @@ def run_mission(
         if report.rejoined:
             engine.readmit(report.rejoined)
         distance += float(report.distances.sum())
-        if targets.generation == 0:
+        if deploying:
             deploy_time += report.elapsed_s
         else:
             search_time += report.elapsed_s
+            vehicle_time += report.elapsed_s if report.vehicle_s is None else report.vehicle_s
         if evidence is not None:
             completion = assess(evidence, engine, report)
             if covered_time is None and completion.covered:
                 covered_time = search_time
         if observer is not None:
-            observer(Generation(targets, report, search_time, completion))
+            observer(Generation(targets, report, search_time, completion, vehicle_time))
         if engine.generation == 0:
             continue
         if requirement is not None and requirement(engine):
@@ -136,6 +146,7 @@ def run_mission(
         engine.samples,
         covered_time,
         completion,
+        vehicle_time,
     )
 
 

@@ -185,11 +185,21 @@ class SearchConfig:
     territory_side and gas_threshold above set how it declares sources."""
     spso: SPSOConfig = SPSOConfig()
     """Parameters of the species-based PSO peer (``name = "spso"``); it declares like GSO."""
+    dispatch: Literal["synchronous", "asynchronous"] = "synchronous"
+    """synchronous: the paper's generation (every robot is asked, flies and is told together);
+    asynchronous: each robot is asked for its next target as soon as it has told its own nest
+    reading, and a generation is as many nest readings as there are active robots (the default
+    ``improved`` engine only; docs/algorithm.md, "Asynchronous dispatch")."""
     extensions: ExtensionsConfig = ExtensionsConfig()
     """What the default ``improved`` engine changes beyond the paper; ``improved-paper`` is the
     paper-faithful search and ignores this table."""
 
     def __post_init__(self) -> None:
+        if self.dispatch == "asynchronous" and self.name != "improved":
+            raise ValueError(
+                f'dispatch = "asynchronous" is defined for the default "improved" engine only, not for '
+                f"{self.name!r}: the paper's searches and the peers keep the synchronous generation"
+            )
         if self.name == "spso" and self.spso.p_max is not None and self.spso.p_max < self.n_hat:
             raise ValueError(
                 f"spso.p_max ({self.spso.p_max}) must be at least n_hat ({self.n_hat}): a species "

@@ -61,6 +61,12 @@ class ClassicalCSA:
         """-1 before the deployment has been told; then the number of generations flown."""
         self.samples = 0
         self.rejected_readings = 0
+        self.pending = np.zeros(n, dtype=bool)
+        """Asynchronous dispatch: robots asked for a target and not yet told."""
+        self.pending_targets = np.full((n, 2), np.nan)
+        """Asynchronous dispatch: the target each pending robot was given."""
+        self.told_in_generation = 0
+        """Asynchronous dispatch: nest readings told since the generation last advanced."""
         self._asked: tuple[int, ...] | None = None
         self._asked_index: NDArray[np.intp] = np.empty(0, dtype=np.intp)
         self._active_ids: tuple[int, ...] | None = None
@@ -74,8 +80,15 @@ class ClassicalCSA:
 
     # -- the ask/tell interface ------------------------------------------------------------
 
+    @property
+    def asynchronous(self) -> bool:
+        return self.config.dispatch == "asynchronous"
+
     def ask(self) -> Targets:
-        """Targets for every active robot for the next generation (or the initial deployment)."""
+        """Targets for every active robot for the next generation (or the initial deployment);
+        asynchronous: for every active robot not already flying to a target (possibly none)."""
+        if self.asynchronous:
+            return self._ask_idle()
         idx = np.flatnonzero(self.active)
         if len(idx) == 0:
             raise RuntimeError("no active robots left")
@@ -92,17 +105,46 @@ class ClassicalCSA:
         self._asked, self._asked_index = ids, idx
         return Targets(self.generation + 1, ids, targets, self.uses_path_readings)
 
+    def _ask_idle(self) -> Targets:
+        """Asynchronous ask: robots told where they are fly on from there; robots never told
+        (the deployment, or lost before their first report) are deployed."""
+        if not self.active.any():
+            raise RuntimeError("no active robots left")
+        idx = np.flatnonzero(self.active & ~self.pending)
+        placed = np.isfinite(self.positions[idx]).all(axis=1)
+        targets = np.empty((len(idx), 2))
+        if placed.any():
+            targets[placed] = self._propose(idx[placed])
+        targets[~placed] = self.start.uniform(self.rng, int((~placed).sum()))
+        if len(idx):
+            targets = self._constrain(targets)
+        self.pending[idx] = True
+        self.pending_targets[idx] = targets
+        ids = tuple(self.robot_ids[k] for k in idx)
+        return Targets(self.generation + 1, ids, targets, self.uses_path_readings)
+
     def tell(self, robot_ids: Sequence[int], positions: ArrayLike, readings: ArrayLike) -> None:
         """Where the robots of the last ``ask()`` really are and what they measured there.
 
         Robots lost since the ask may be missing. A reading that is not finite is not a
         sample: the position is taken, the nest is left alone, and it is counted as rejected.
+        Asynchronous: any robots that are flying to a target, one or many; the generation advances
+        (territories are declared, every K generations) once as many nest readings as there are
+        active robots have been told since it last advanced.
         """
         idx, pos, values = self._record(robot_ids, positions, readings)
         self._update_nests(idx, pos, values)
-        self.generation += 1
         self._version += 1
-        self._after_tell()
+        if not self.asynchronous:
+            self.generation += 1
+            self._after_tell()
+            return
+        self.told_in_generation += len(robot_ids)
+        active = int(self.active.sum())
+        while active and self.told_in_generation >= active:
+            self.told_in_generation -= active
+            self.generation += 1
+            self._after_tell()
 
     @property
     def uses_path_readings(self) -> bool:
@@ -116,13 +158,19 @@ class ClassicalCSA:
         self, robot_ids: Sequence[int], positions: ArrayLike, readings: ArrayLike
     ) -> tuple[NDArray[np.intp], FloatArray, FloatArray]:
         """Check a tell against the last ask; keep the valid positions and readings."""
-        if self._asked is None:
-            raise RuntimeError("tell() without a preceding ask()")
         pos = np.asarray(positions, dtype=float).reshape(-1, 2)
         values = np.asarray(readings, dtype=float).reshape(-1)
         if len(robot_ids) != len(pos) or len(pos) != len(values):
             raise ValueError("robot_ids, positions and readings must have the same length")
-        if tuple(robot_ids) == self._asked:
+        if self.asynchronous:
+            idx = np.array([self._index.get(int(r), -1) for r in robot_ids], dtype=np.intp)
+            if len(set(robot_ids)) != len(robot_ids) or (idx < 0).any() or not self.pending[idx].all():
+                flying = {self.robot_ids[k] for k in np.flatnonzero(self.pending)}
+                raise ValueError(f"robots {sorted(set(robot_ids) - flying)} are not flying to a target")
+            self.pending[idx] = False
+        elif self._asked is None:
+            raise RuntimeError("tell() without a preceding ask()")
+        elif tuple(robot_ids) == self._asked:
             idx = self._asked_index
         else:
             unknown = set(robot_ids) - set(self._asked)
@@ -150,6 +198,7 @@ class ClassicalCSA:
         """Take robots out of the search (lost, low battery); their nests stay as knowledge."""
         for rid in robot_ids:
             self.active[self._index[int(rid)]] = False
+            self.pending[self._index[int(rid)]] = False
         self._active_ids = None
         self._version += 1
 
@@ -234,6 +283,9 @@ class ClassicalCSA:
             "samples": self.samples,
             "rejected_readings": self.rejected_readings,
             "asked": None if self._asked is None else list(self._asked),
+            "pending": self.pending.tolist(),
+            "pending_targets": _nan_to_none(self.pending_targets),
+            "told_in_generation": self.told_in_generation,
             "rng": self.rng.bit_generator.state,
         }
 
@@ -248,6 +300,10 @@ class ClassicalCSA:
         self.rejected_readings = int(data["rejected_readings"])
         self._asked = None if data["asked"] is None else tuple(data["asked"])
         self._asked_index = np.array([self._index[r] for r in self._asked or ()], dtype=np.intp)
+        n = len(self.robot_ids)
+        self.pending = np.array(data.get("pending", [False] * n), dtype=bool)
+        self.pending_targets = _none_to_nan(data.get("pending_targets", [[None, None]] * n), (n, 2))
+        self.told_in_generation = int(data.get("told_in_generation", 0))
         self._active_ids = None
         self._version += 1
         self.rng.bit_generator.state = data["rng"]

@@ -360,8 +360,14 @@ class ExtendedCSA(ImprovedCSA):
         return np.where(np.isfinite(score[np.arange(len(idx)), pick]), gas[pick], -1)
 
     def _coverage_targets(self, origins: FloatArray, fallback: FloatArray) -> FloatArray:
-        """Distinct unsampled free cells, nearest first (an assignment); ``fallback`` once all are sampled."""
-        open_cells = self._cell_centres[~self.visited.ravel()]
+        """Distinct unsampled free cells, nearest first (an assignment); ``fallback`` once all are sampled.
+
+        Asynchronous: the cells other robots are already flying to are taken (the assignment that
+        keeps a synchronous generation's robots apart)."""
+        unsampled = ~self.visited.ravel()
+        if self.pending.any():
+            unsampled[self._cell_index(self.pending_targets[self.pending])] = False
+        open_cells = self._cell_centres[unsampled]
         if len(self._centres):
             open_cells = open_cells[~self.in_territory(open_cells)]
         if len(open_cells) == 0 or len(origins) == 0:

@@ -55,6 +55,11 @@ class TrialResult:
     """Search time at which the strict requirement was first met (None: never)."""
     covered_time_h: float | None = None
     """Search time at which every cell outside the territories had first been sampled."""
+    vehicle_time_h: float | None = None
+    """The search as the vehicles live it, at the stop: time on station included (asynchronous
+    dispatch: the same as ``search_time_h``; synchronous: t_total plus each generation's dwell)."""
+    found_vehicle_time_h: float | None = None
+    """The vehicles' search time at which the strict requirement was first met."""
 
 
 def with_algorithm(mission: Mission, algorithm: str | None) -> Mission:
@@ -84,7 +89,13 @@ def build_trial(mission: Mission, seed: int, trial: int) -> tuple[ClassicalCSA, 
     )
     field = gas_field(sim, field_rng(seed, trial), mission.area)
     fleet = SimFleet(
-        field, sim.sensor, mission.swarm.speed, world_rng, flight=mission.flight, navigation=sim.navigation
+        field,
+        sim.sensor,
+        mission.swarm.speed,
+        world_rng,
+        flight=mission.flight,
+        navigation=sim.navigation,
+        asynchronous=mission.algorithm.dispatch == "asynchronous",
     )
     return engine, fleet, plume
 
@@ -105,6 +116,7 @@ def score(
     trial: int,
     success: bool,
     found_time_s: float | None = None,
+    found_vehicle_time_s: float | None = None,
 ) -> TrialResult:
     cfg = mission.algorithm
     if cfg.name in DECLARING:
@@ -135,6 +147,8 @@ def score(
         true_sources=len(plume.sources_xy),
         found_time_h=None if found_time_s is None else found_time_s / 3600.0,
         covered_time_h=None if outcome.covered_time_s is None else outcome.covered_time_s / 3600.0,
+        vehicle_time_h=None if outcome.vehicle_time_s is None else outcome.vehicle_time_s / 3600.0,
+        found_vehicle_time_h=None if found_vehicle_time_s is None else found_vehicle_time_s / 3600.0,
     )
 
 
@@ -145,13 +159,14 @@ def run_trial(mission: Mission, seed: int, trial: int, stop_mode: StopMode = "re
     if stop_mode == "requirement":  # the benchmark's rule: requirement or budget, never a stall
         stop = dataclasses.replace(mission.stop, rule="stall", stall_generations=None)
         outcome = run_mission(engine, fleet, stop, requirement)
-        found = outcome.search_time_s if outcome.stop_reason is StopReason.REQUIREMENT else None
-        success = found is not None
+        success = outcome.stop_reason is StopReason.REQUIREMENT
+        found = outcome.search_time_s if success else None
+        found_vehicle = outcome.vehicle_time_s if success else None
     else:
         watch = FirstMet(requirement, engine)
         outcome = run_mission(engine, fleet, mission.stop, observer=watch)
-        found, success = watch.search_time_s, requirement(engine)
-    return score(mission, engine, plume, outcome, trial, success, found)
+        found, found_vehicle, success = watch.search_time_s, watch.vehicle_time_s, requirement(engine)
+    return score(mission, engine, plume, outcome, trial, success, found, found_vehicle)
 
 
 class FirstMet:
@@ -161,10 +176,12 @@ class FirstMet:
         self.requirement = requirement
         self.engine = engine
         self.search_time_s: float | None = None
+        self.vehicle_time_s: float | None = None
 
     def __call__(self, generation: Generation) -> None:
         if self.search_time_s is None and self.engine.generation > 0 and self.requirement(self.engine):
             self.search_time_s = generation.search_time_s
+            self.vehicle_time_s = generation.vehicle_time_s
 
 
 def _run_chunk(args: tuple[Mission, int, list[int], StopMode]) -> list[TrialResult]:
@@ -243,6 +260,10 @@ class Summary:
     """Median over successful trials of (search time at the stop) / (search time first met)."""
     median_covered_time_h: float | None = None
     """Median over trials whose coverage completed of the search time it took."""
+    median_vehicle_time_h: float | None = None
+    """Median over successful trials of the vehicles' search time at the stop (``TrialResult``)."""
+    median_found_vehicle_time_h: float | None = None
+    """Median over successful trials of the vehicles' search time when the requirement was met."""
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -292,6 +313,8 @@ def summarise(algorithm: str, results: list[TrialResult]) -> Summary:
             [r.search_time_h / r.found_time_h for r in results if r.success and r.found_time_h]
         ),
         median_covered_time_h=_median([r.covered_time_h for r in results]),
+        median_vehicle_time_h=_median([r.vehicle_time_h for r in results if r.success]),
+        median_found_vehicle_time_h=_median([r.found_vehicle_time_h for r in results if r.success]),
     )
 
 

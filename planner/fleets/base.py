@@ -42,11 +42,21 @@ class FlightReport:
     """Robots lost earlier that can fly again from the next generation on."""
     path: PathSamples | None = None
     """Readings along the flight paths, when the fleet records them."""
+    vehicle_s: float | None = None
+    """The vehicles' time the report covers, time on station included (the paper's t_total in
+    ``elapsed_s`` leaves it out for the ideal world); None: ``elapsed_s``."""
+    dropped: tuple[int, ...] | None = None
+    """Robots that left the search since the last report (lost, sent home, a leg without a
+    reading); None: the robots given a target that are not in this report (synchronous)."""
 
 
 class Fleet(Protocol):
     def fly_to(self, targets: Targets) -> FlightReport:
-        """Fly every robot of ``targets`` to its target, sample there, and report."""
+        """Fly every robot of ``targets`` to its target, sample there, and report.
+
+        Synchronous: report when every one of them is done. Asynchronous (the engine's targets
+        are for the robots it was just told about): send them on, and report as soon as any
+        robot in flight, these or earlier ones, is done."""
         ...
 
     def close(self) -> None:

@@ -70,6 +70,7 @@ class ReplayFleet:
             rec.elapsed_s,
             rec.rejoined,
             None if rec.path is None else path_samples(rec.path),
+            dropped=rec.dropped,
         )
 
     def close(self) -> None:

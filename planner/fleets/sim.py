@@ -8,6 +8,8 @@ robot flies its straight line and samples at the ground station's gas rate, all 
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -23,6 +25,17 @@ from planner.world.plume import Plume
 from planner.world.sensor import SensorModel, SensorState
 
 NDArrayInt = NDArray[np.int_]
+
+
+@dataclass(frozen=True)
+class _Leg:
+    """One robot's flight in the asynchronous ideal world."""
+
+    done_s: float
+    origin: FloatArray
+    goal: FloatArray
+    distance: float
+
 
 SAMPLE_RATE_HZ = 4.0
 """Gas samples per second of the time-stepped flights (the mock's and ArduPilot scripts' GAS rate)."""
@@ -54,6 +67,7 @@ class SimFleet:
         navigation: NavigationModel | None = None,
         time_stepped: bool | None = None,
         sample_rate_hz: float = SAMPLE_RATE_HZ,
+        asynchronous: bool = False,
     ) -> None:
         self.field = field
         self.sensor = sensor
@@ -65,7 +79,17 @@ class SimFleet:
         if time_stepped is None:
             time_stepped = not isinstance(field, Plume) or sensor.stateful or not self.navigation.ideal
         self.time_stepped = time_stepped
+        if asynchronous and time_stepped:
+            raise ValueError(
+                "asynchronous dispatch is simulated in the paper's ideal world only (a steady plume, "
+                'an ideal sensor, exact positions): use dispatch = "synchronous" for this world'
+            )
+        self.asynchronous = asynchronous
         self.dt = 1.0 / sample_rate_hz
+        self.station_s = max(self.flight.dwell_s, self.flight.samples_per_nest * self.dt)
+        """A leg's time on station in the ideal world's vehicle time: the dwell, or the samples'."""
+        self._legs: dict[int, _Leg] = {}
+        """Asynchronous: each robot in flight, and when it will be done."""
         self.time_s = 0.0
         """Simulated seconds since the first flight began (the field's clock)."""
         self._ids: tuple[int, ...] = ()
@@ -75,6 +99,8 @@ class SimFleet:
         self._sensor_state = SensorState(np.empty(0), np.empty(0))
         self._gps_error = np.empty((0, 2))
         self._path_rng = rng.spawn(1)[0]  # path readings draw apart: the nest readings' stream is unchanged
+        self._here: dict[int, FloatArray] = {}
+        """Asynchronous: where each robot that has flown is."""
 
     @property
     def plume(self) -> GasField:
@@ -92,6 +118,8 @@ class SimFleet:
         return np.array([known.get(rid, fallback[k]) for k, rid in enumerate(ids)]).reshape(-1, 2)
 
     def fly_to(self, targets: Targets) -> FlightReport:
+        if self.asynchronous:
+            return self._fly_asynchronous(targets)
         if self.time_stepped:
             return self._fly_stepped(targets)
         goal = np.asarray(targets.positions, dtype=float)
@@ -106,7 +134,41 @@ class SimFleet:
             path = straight_path_samples(
                 targets.robot_ids, origin, goal, self.field, self.sensor, self._path_rng, spacing
             )
-        return FlightReport(targets.robot_ids, goal, readings, distances, elapsed, path=path)
+        vehicle_s = elapsed + self.station_s
+        return FlightReport(
+            targets.robot_ids, goal, readings, distances, elapsed, path=path, vehicle_s=vehicle_s
+        )
+
+    def _fly_asynchronous(self, targets: Targets) -> FlightReport:
+        """Event-driven ideal world: each robot flies its own leg (distance / speed, then
+        ``station_s`` on station) from the moment it is given its target; the report is of the
+        robot(s) done first, and lasts from the previous report to then."""
+        goal = np.asarray(targets.positions, dtype=float).reshape(-1, 2)
+        for k, rid in enumerate(targets.robot_ids):
+            here = self._here.get(rid)
+            if here is None:
+                here = goal[k] if self.launch is None else self.launch
+            distance = float(np.hypot(*(goal[k] - here)))
+            deploy = rid not in self._here and self.launch is None  # placed, as the paper deploys
+            leg_s = 0.0 if deploy else distance / self.speed + self.station_s
+            self._legs[rid] = _Leg(self.time_s + leg_s, np.asarray(here, float), goal[k].copy(), distance)
+        if not self._legs:
+            return FlightReport((), np.empty((0, 2)), np.empty(0), np.empty(0), 0.0, dropped=())
+        first = min(leg.done_s for leg in self._legs.values())
+        ids = tuple(sorted(rid for rid, leg in self._legs.items() if leg.done_s == first))
+        legs = [self._legs.pop(rid) for rid in ids]
+        stop = np.array([leg.goal for leg in legs]).reshape(-1, 2)
+        origin = np.array([leg.origin for leg in legs]).reshape(-1, 2)
+        readings = self.sensor.read(self.field.concentration(stop, first), self.rng)
+        for rid, leg in zip(ids, legs, strict=True):
+            self._here[rid] = leg.goal
+        elapsed, self.time_s = first - self.time_s, first
+        path = None
+        if targets.wants_path_readings:
+            spacing = self.speed * self.dt
+            path = straight_path_samples(ids, origin, stop, self.field, self.sensor, self._path_rng, spacing)
+        distances = np.array([leg.distance for leg in legs])
+        return FlightReport(ids, stop, readings, distances, elapsed, path=path, dropped=(), vehicle_s=elapsed)
 
     # -- the time-stepped world -------------------------------------------------------------------
 
@@ -170,7 +232,7 @@ class SimFleet:
         self._ids, self._positions = ids, stop
         elapsed = ticks * self.dt
         self.time_s += elapsed
-        return FlightReport(ids, positions, nest, distances, elapsed, path=path)
+        return FlightReport(ids, positions, nest, distances, elapsed, path=path, vehicle_s=elapsed)
 
     def _concentrations(self, points: FloatArray, moving: NDArray[np.bool_], times: FloatArray) -> FloatArray:
         """True concentration at (K, N, 2) points. A steady plume is evaluated once per robot on

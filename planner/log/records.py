@@ -252,10 +252,14 @@ class GenerationRecord:
     declared_sources: tuple[dict[str, Any], ...] = ()
     path: dict[str, Any] | None = None
     """The readings along the flights ({robot_ids, positions, readings}), so a replay is told them too."""
+    dropped: tuple[int, ...] | None = None
+    """Asynchronous dispatch: the robots the report took out of the search (FlightReport.dropped)."""
 
     @property
     def lost(self) -> tuple[int, ...]:
         """Robots given a target that did not report back."""
+        if self.dropped is not None:
+            return self.dropped
         reported = set(self.reported_ids)
         return tuple(r for r in self.robot_ids if r not in reported)
 
@@ -275,6 +279,7 @@ class GenerationRecord:
             "territories": list(self.territories),
             "declared_sources": list(self.declared_sources),
             "path": self.path,
+            **({} if self.dropped is None else {"dropped": list(self.dropped)}),
         }
 
     @classmethod
@@ -297,6 +302,7 @@ class GenerationRecord:
             territories=tuple(data.get("territories", ())),
             declared_sources=tuple(data.get("declared_sources", ())),
             path=data.get("path"),
+            dropped=None if data.get("dropped") is None else tuple(int(r) for r in data["dropped"]),
         )
 
 

@@ -345,6 +345,7 @@ def generation_record(g: Generation, engine: ClassicalCSA, mission: Mission) -> 
             "positions": [[float(x), float(y)] for x, y in g.report.path.positions],
             "readings": [float(v) for v in g.report.path.readings],
         },
+        dropped=None if g.report.dropped is None else tuple(int(i) for i in g.report.dropped),
     )
 
 
