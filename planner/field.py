@@ -91,6 +91,8 @@ class FieldResult:
             "vehicles_landed": sorted(s for s, t in self.fleet.trackers.items() if not t.armed),
             "achieved_speedup": self.fleet.achieved_speedup(),
             "flight_time_s": self.fleet.flight_time_s(),
+            "dispatch": mission.algorithm.dispatch,
+            "hover_share": self.fleet.hover_share(),
             "last_declaration_s": self.last_declaration_s(),
             "coverage": None
             if completion is None
@@ -280,6 +282,7 @@ def fly(
         events,
         signing_key,
         area=mission.area,
+        asynchronous=mission.algorithm.dispatch == "asynchronous",
     )
     if signing_key is not None:
         events(f"MAVLink 2 signing on every link ({signing_key})")

@@ -75,6 +75,7 @@ class MavlinkFleet:
         events: Callable[[str], None] | None = None,
         signing_key: SigningKey | None = None,
         area: Rect | None = None,
+        asynchronous: bool = False,
     ) -> None:
         self.origin = origin
         self.flight = flight
@@ -123,8 +124,21 @@ class MavlinkFleet:
         self._local: dict[int, tuple[tuple[float | None, ...], tuple[float, float]]] = {}
         self._last_gcs_heartbeat = -math.inf
         self._last_read_done: float | None = None
-        self._leg_speed: float | None = None
-        """DO_CHANGE_SPEED sent with every target of this generation (``_speed_for``)."""
+        self.asynchronous = asynchronous
+        self._legs: dict[int, Leg] = {}
+        """Asynchronous: each vehicle's open leg, across reports."""
+        self._leg_marks: dict[int, object] = {}
+        self._report_mark: object | None = None
+        self._done_s: dict[int, float] = {}
+        """Each vehicle's own time when its last leg was done (its wait for the next target starts)."""
+        self.flying_s = 0.0
+        """Vehicles' seconds from a target sent to its nest reading, summed over legs."""
+        self.waited_s = 0.0
+        """Vehicles' seconds from a nest reading to the next target, summed over legs."""
+        self._leg_speeds: dict[int, float | None] = {}
+        """DO_CHANGE_SPEED sent with each vehicle's current target (``_speed_for``)."""
+        self._legs_flown: dict[int, int] = {}
+        """Legs each vehicle has been given (asynchronous: its own deployment, then the search)."""
 
     # -- plumbing ------------------------------------------------------------------------------
 
@@ -296,32 +310,86 @@ class MavlinkFleet:
     # -- one generation --------------------------------------------------------------------------
 
     def fly_to(self, targets: Targets) -> FlightReport:
-        """Send each active vehicle its target; wait until every one has its nest reading.
+        """Send each active vehicle of ``targets`` its target; synchronous: wait until every one
+        has its nest reading; asynchronous: until any vehicle in flight (these or earlier ones) has.
 
         Each leg ends on its own vehicle's clock (``Leg``). A vehicle that is heard but came back
         without a reading is not lost: it is reported as rejoining, so it flies the next generation."""
         self._check_most_lost()
+        new = self._start_legs(targets)
+        if not self.asynchronous:
+            start = self.clock.mark()
+            step = self._stepper(new, dict.fromkeys(new, start))
+            step()
+            cap = self.wait(lambda: not self._any_open(new), self._leg_budget_s(), step)
+            return self._report(new, cap, targets.generation, dropped=None)
+        mark = self.clock.mark()
+        if self._report_mark is None:
+            self._report_mark = mark
+        self._legs.update(new)
+        self._leg_marks.update(dict.fromkeys(new, mark))
+        legs = self._legs
+        step = self._stepper(legs, self._leg_marks)
+        step()
+
+        def some_ended() -> bool:
+            return (
+                not legs
+                or any(not leg.open or rid not in self.active for rid, leg in legs.items())
+                or bool(self.watchdog.rejoined)
+            )
+
+        cap = self.wait(some_ended, self._leg_budget_s(), step)
+        ended = {rid: leg for rid, leg in legs.items() if not leg.open or rid not in self.active}
+        if cap is not None:  # nobody ended within the longest leg: every open leg is given up
+            ended = dict(legs)
+        for rid in ended:
+            del legs[rid]
+            self._leg_marks.pop(rid, None)
+        skipped = {rid for rid in targets.robot_ids if rid not in new}  # out of the search meanwhile
+        gone = tuple(
+            sorted(
+                skipped | {rid for rid, leg in ended.items() if leg.done_s is None or rid not in self.active}
+            )
+        )
+        return self._report(ended, cap, targets.generation, dropped=gone)
+
+    def _start_legs(self, targets: Targets) -> dict[int, Leg]:
         ids = [rid for rid in targets.robot_ids if rid in self.links and rid in self.active]
         rows = [k for k, rid in enumerate(targets.robot_ids) if rid in ids]
         positions, altitudes = self.safe_targets(ids, np.asarray(targets.positions, dtype=float)[rows])
         lat, lon = encode_inside(self.fence, self.origin, positions)
         legs: dict[int, Leg] = {}
-        self._leg_speed = self._speed_for(targets.generation)
         for k, rid in enumerate(ids):
             goal = (int(lat[k]) / 1e7, int(lon[k]) / 1e7, float(altitudes[k]))
             now = self.trackers[rid].time_s or 0.0
             goal_local = (float(positions[k, 0]), float(positions[k, 1]))
             legs[rid] = Leg(goal, goal_local, self.local_position(rid), now, now)
+            flown = self._legs_flown.get(rid, 0)
+            self._legs_flown[rid] = flown + 1
+            # synchronous: by the generation; asynchronous: by the vehicle's own legs
+            self._leg_speeds[rid] = self._speed_for(flown if self.asynchronous else targets.generation)
             self._send_target(rid, goal)
+            done_s = self._done_s.pop(rid, None)
+            if done_s is not None and now >= done_s:
+                self.waited_s += now - done_s
         self.counts["targets_sent"] += len(legs)
+        return legs
 
-        start = self.clock.mark()
+    def _leg_budget_s(self) -> float:
+        return longest_leg_s(self.flight) + CLOCK_STALL_MARGIN_S + 5.0
+
+    def _any_open(self, legs: dict[int, Leg]) -> bool:
+        return any(leg.open and rid in self.active for rid, leg in legs.items())
+
+    def _stepper(self, legs: dict[int, Leg], marks: dict[int, object]) -> Callable[[], None]:
+        """One look at every open leg: confirmations, arrivals, dwell, resends."""
 
         def step() -> None:
-            fleet_s = self.clock.since(start, self.reachable)
             for rid, leg in legs.items():
                 if rid in self.lost or rid in self.retired or not leg.open:
                     continue
+                fleet_s = self.clock.since(marks[rid], self.reachable)
                 was_confirmed = leg.confirmed
                 if leg.step(
                     self.trackers[rid], self.local_position(rid), fleet_s, self.flight, self.origin
@@ -333,11 +401,12 @@ class MavlinkFleet:
                     self.events(f"vehicle {rid}: {note}")
                 leg.notes.clear()
 
-        def finished() -> bool:
-            return all(not leg.open or rid not in self.active for rid, leg in legs.items())
+        return step
 
-        step()
-        cap = self.wait(finished, longest_leg_s(self.flight) + CLOCK_STALL_MARGIN_S + 5.0, step)
+    def _report(
+        self, legs: dict[int, Leg], cap: str | None, generation: int, dropped: tuple[int, ...] | None
+    ) -> FlightReport:
+        """The report of the ``legs`` that ended: the readings of those done, the rest left out."""
         heard_without_reading = []
         for rid, leg in legs.items():
             if rid not in self.active or leg.done_s is not None:
@@ -346,9 +415,7 @@ class MavlinkFleet:
                 "no confirmed target" if not leg.confirmed else "no gas reading on station"
             )
             what = f"{why}; {cap}" if cap is not None and leg.given_up is None else why
-            self.events(
-                f"vehicle {rid}: left out of generation {targets.generation} ({what}); flies the next"
-            )
+            self.events(f"vehicle {rid}: left out of generation {generation} ({what}); flies the next")
             heard_without_reading.append(rid)
             self.left_out[rid] = self.left_out.get(rid, 0) + 1
         self.counts["legs_left_out"] += len(heard_without_reading)
@@ -363,13 +430,35 @@ class MavlinkFleet:
         distances = np.array(
             [math.dist(legs[rid].start_local, p) for rid, p in zip(done, report_pos, strict=True)]
         )
-        elapsed = max((legs[rid].done_s - legs[rid].start_s for rid in done), default=0.0)
+        for rid in done:
+            self._done_s[rid] = legs[rid].done_s
+            self.flying_s += legs[rid].done_s - legs[rid].start_s
+        if dropped is None:
+            elapsed = max((legs[rid].done_s - legs[rid].start_s for rid in done), default=0.0)
+        else:  # the fleet clock from the previous report to this one
+            now = self.clock.mark()
+            elapsed = (
+                0.0 if self._report_mark is None else self.clock.since(self._report_mark, self.reachable)
+            )
+            self._report_mark = now
         rejoining = (self.watchdog.rejoined | set(heard_without_reading)) - self.lost - set(done)
         self.watchdog.rejoined.clear()
         path = self._path_samples({rid: legs[rid].start_s for rid in done})
         return FlightReport(
-            tuple(done), report_pos, readings, distances, float(elapsed), tuple(sorted(rejoining)), path
+            tuple(done),
+            report_pos,
+            readings,
+            distances,
+            float(elapsed),
+            tuple(sorted(rejoining)),
+            path,
+            dropped=dropped,
         )
+
+    def hover_share(self) -> float | None:
+        """Share of the vehicles' time in the search spent done and waiting for the next target."""
+        total = self.flying_s + self.waited_s
+        return None if total <= 0 else self.waited_s / total
 
     def _nest(self, rid: int, arrived_s: float) -> float:
         """The flight's nest reading from vehicle ``rid``'s gas samples since it arrived."""
@@ -421,8 +510,9 @@ class MavlinkFleet:
     def _send_target(self, sysid: int, goal: tuple[float, float, float]) -> None:
         """The target, behind the leg's speed change if it has one (re-sent with it: the change is
         not acknowledged before the target is)."""
-        if self._leg_speed is not None:
-            self.send(sysid, protocol.change_speed(sysid, self._leg_speed))
+        speed = self._leg_speeds.get(sysid)
+        if speed is not None:
+            self.send(sysid, protocol.change_speed(sysid, speed))
         time_ms = int((self.trackers[sysid].time_s or 0.0) * 1000)
         self.send(sysid, protocol.position_target(sysid, time_ms, *goal))
 
