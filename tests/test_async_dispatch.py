@@ -12,16 +12,22 @@ import pytest
 
 from planner.engine import Rect, SearchConfig, make_engine
 from planner.experiments.montecarlo import build_trial, run_trial
+from planner.field import fly
 from planner.log import MissionLog
 from planner.log import records as r
+from planner.log.process import LogProcess
 from planner.log.reader import read_log
 from planner.log.replay import verify
 from planner.loop import run_mission
 from planner.mission import load_mission
 from planner.mission.load import parse_mission_text
+from planner.mission.schema import VehicleLink
+from sitl_mock.autopilot import AutopilotConfig
+from sitl_mock.fleet import FleetConfig, fleet_from_mission
 
 ROOT = Path(__file__).resolve().parent.parent
 BUSY = ROOT / "tests" / "data" / "busy-two-sources.toml"
+SITE = ROOT / "tests" / "data" / "gs-two-sources.toml"
 AREA, START = Rect(0.0, 30.0, 0.0, 30.0), Rect(0.0, 6.0, 0.0, 6.0)
 
 
@@ -133,3 +139,41 @@ def test_replay_verify_reproduces_an_asynchronous_mission(tmp_path):
     check = verify(contents)
     assert check.ok, check.divergence
     assert check.generations == len(contents.generations)
+
+
+def test_against_the_mock_an_asynchronous_mission_declares_the_simulated_sources_and_replays(tmp_path):
+    """The determinism test's site (tests/test_ground_station.py) with the default engine and
+    asynchronous dispatch, flown against sitl_mock over UDP and logged: the sources the
+    simulation declares with the same seed are declared within b/2, no vehicle hovers waiting for
+    another, and ``replay --verify`` re-runs the logged mission exactly."""
+    text = SITE.read_text().replace(
+        'name = "improved-paper"', 'name = "improved"\ndispatch = "asynchronous"', 1
+    )
+    source = tmp_path / "async-site.toml"
+    source.write_text(text)
+    mission = load_mission(source)
+    mission = dataclasses.replace(mission, flight=dataclasses.replace(mission.flight, min_separation=0.0))
+    assert mission.algorithm.dispatch == "asynchronous"
+    config = FleetConfig(speedup=50, seed=1, autopilot=AutopilotConfig(boot_s=1.0, position_estimate_s=2.0))
+    mock = fleet_from_mission(mission, mission.swarm.robots, config, connect="udpin:127.0.0.1:0").start()
+    links = [VehicleLink(f"udpout:127.0.0.1:{mock.address(s)[1]}", s) for s in range(1, 17)]
+    events: list[str] = []
+    info = r.RunInfo(1, tuple(range(1, 17)), "test", str(source), "2026-01-01T00:00:00Z")
+    path = tmp_path / "async.mcap"
+    try:
+        with LogProcess(path, mission, text, info) as log:
+            result = fly(mission, links, 1, events=events.append, log=log)
+    finally:
+        mock.stop()
+    data = result.to_dict(mission)
+    assert data["success"] and data["dispatch"] == "asynchronous", (data, events[-10:])
+    assert data["hover_share"] is not None and data["hover_share"] < 0.1
+    simulated = run_trial(mission, seed=1, trial=0, stop_mode="mission")
+    assert simulated.success
+    flown = np.array([[s["x"], s["y"]] for s in data["sources"]])
+    expected = np.array(simulated.declared)
+    assert flown.shape == expected.shape
+    gap = np.linalg.norm(flown[:, None] - expected[None], axis=-1).min(axis=1)
+    assert (gap <= mission.algorithm.territory_side / 2).all(), (flown, expected)
+    check = verify(read_log(path))
+    assert check.ok, check.divergence

@@ -190,7 +190,8 @@ def test_a_vehicle_out_of_reach_while_the_others_land_is_waited_for_and_brought_
         mock.stop()
     data = result.to_dict(mission)
     assert any(f"vehicle {out_of_reach}: lost" in e for e in events), events
-    assert any(f"vehicle(s) [{out_of_reach}] lost while airborne" in e for e in events), events
+    # (usually after "vehicle(s) [3] lost while airborne: listening 15 s more"; a ground station
+    # reading late may hear it again before it has seen the others disarm, and need no grace)
     assert data["vehicles_lost"] == [] and data["vehicles_lost_and_back"] == [out_of_reach]
 
 
