@@ -1,7 +1,7 @@
 """Closed-loop missions over MAVLink against sitl_mock, quiet or beside CPU hogs: does the main job finish?
 
     python benchmarks/closed_loop.py [--mission missions/paper-4-sources.toml] [--missions 20]
-                                     [--speedup X] [--hogs N] [--first-seed 1]
+                                     [--speedup X] [--hogs N] [--first-seed 1] [--dispatch D]
     python benchmarks/closed_loop.py --compare-speedups 10,50,100 [--hogs N] [--seed 1]
 
 Each mission is the main job exactly as a user runs it: ``planner run MISSION --seed S --result R
@@ -11,7 +11,8 @@ by ``success`` in its result JSON (the engine issue's strict rule against the si
 ended after it. Prints one line per mission and the totals: successes with a 95% Wilson interval,
 median and largest wall time, median mission time (the vehicles' clock), the achieved speed-up,
 the flight time (first takeoff to last landing) and the last declaration's mission time with their
-quartiles, and the lowest battery any vehicle landed with.
+quartiles, the share of the vehicles' search time spent hovering while waiting for the next target
+(``hover_share``), and the lowest battery any vehicle landed with.
 
 ``--compare-speedups`` flies one seed at each speed-up and prints the mission time on the vehicles'
 clock, the declarations and the achieved speed-up side by side, with the largest spread of the
@@ -51,7 +52,9 @@ def hogs(count: int) -> Iterator[None]:
             p.wait()
 
 
-def run_mission(mission: str, seed: int, speedup: float | None, hog_count: int) -> tuple[dict | None, float]:
+def run_mission(
+    mission: str, seed: int, speedup: float | None, hog_count: int, dispatch: str | None = None
+) -> tuple[dict | None, float]:
     """One ``planner run``; its result JSON (None if it wrote none) and its wall time."""
     with tempfile.TemporaryDirectory() as tmp:
         result = Path(tmp) / "result.json"
@@ -59,6 +62,8 @@ def run_mission(mission: str, seed: int, speedup: float | None, hog_count: int) 
         args += ["--result", str(result), "--log", str(Path(tmp) / "flight.mcap")]
         if speedup is not None:
             args += ["--speedup", f"{speedup:g}"]
+        if dispatch is not None:
+            args += ["--dispatch", dispatch]
         with hogs(hog_count):
             started = time.monotonic()
             child = subprocess.Popen(
@@ -87,10 +92,13 @@ def describe(seed: int, data: dict | None, wall: float) -> str:
     last = (data.get("last_declaration_s") or 0.0) / 60
     low = lowest_landing_battery(data)
     battery = "-" if low is None else f"{low:.0f}%"
+    hover = data.get("hover_share")
+    waiting = "-" if hover is None else f"{hover:.0%}"
     return (
         f"seed {seed}: {'success' if data.get('success') else 'FAILED '} {len(data['sources'])} sources, "
         f"{data['generations']} generations, mission time {minutes:.1f} min, flight time {flight:.1f} min, "
-        f"last declaration {last:.1f} min, lowest battery at landing {battery}, achieved {pace:.1f}x, "
+        f"last declaration {last:.1f} min, hovering waiting {waiting}, lowest battery at landing {battery}, "
+        f"achieved {pace:.1f}x, "
         f"lost {data['vehicles_lost']}, left out {left}, landed {landed}/{len(data['vehicles'])}, "
         f"wall {wall:.1f} s, {data['stopped_by']}"
     )
@@ -113,14 +121,16 @@ def quartiles(values: list[float]) -> str:
 
 def missions(args: argparse.Namespace) -> None:
     label = f"speed-up {args.speedup:g}" if args.speedup else "the mission's speed-up"
+    dispatch = f", {args.dispatch} dispatch" if args.dispatch else ""
     print(
-        f"{Path(args.mission).name}: {args.missions} missions, {label}, {args.hogs} CPU hog(s) beside\n",
+        f"{Path(args.mission).name}: {args.missions} missions, {label}{dispatch}, "
+        f"{args.hogs} CPU hog(s) beside\n",
         flush=True,
     )
     walls, times, paces, successes = [], [], [], 0
-    flights, lasts, batteries = [], [], []
+    flights, lasts, batteries, hovers = [], [], [], []
     for seed in range(args.first_seed, args.first_seed + args.missions):
-        data, wall = run_mission(args.mission, seed, args.speedup, args.hogs)
+        data, wall = run_mission(args.mission, seed, args.speedup, args.hogs, args.dispatch)
         print(describe(seed, data, wall), flush=True)
         walls.append(wall)
         if data is None:
@@ -136,6 +146,8 @@ def missions(args: argparse.Namespace) -> None:
             lasts.append(data["last_declaration_s"] / 60)
         if lowest_landing_battery(data) is not None:
             batteries.append(lowest_landing_battery(data))
+        if data.get("hover_share") is not None:
+            hovers.append(100 * data["hover_share"])
     low, high = wilson_interval(successes, args.missions)
     print(
         f"\nsuccess {successes}/{args.missions} = {successes / args.missions:.0%} "
@@ -153,6 +165,8 @@ def missions(args: argparse.Namespace) -> None:
         print(f"flight time (first takeoff to last landing, vehicles' clock): {quartiles(flights)} min")
     if lasts:
         print(f"last declaration (mission time): {quartiles(lasts)} min")
+    if hovers:
+        print(f"share of vehicle time hovering, waiting for the next target: {quartiles(hovers)} %")
     if batteries:
         typical = statistics.median(batteries)
         print(f"lowest battery at landing: {min(batteries):.0f}% (median over missions {typical:.0f}%)")
@@ -163,7 +177,7 @@ def compare(args: argparse.Namespace) -> None:
     print(f"{Path(args.mission).name}, seed {args.seed}, {args.hogs} CPU hog(s) beside\n", flush=True)
     rows = []
     for speedup in speedups:
-        data, wall = run_mission(args.mission, args.seed, speedup, args.hogs)
+        data, wall = run_mission(args.mission, args.seed, speedup, args.hogs, args.dispatch)
         print(f"speed-up {speedup:g}: " + describe(args.seed, data, wall), flush=True)
         if data is not None and data["mission_time_s"] is not None:
             sources = sorted((round(s["x"], 1), round(s["y"], 1)) for s in data["sources"])
@@ -190,6 +204,9 @@ def main() -> None:
     )
     parser.add_argument("--hogs", type=int, default=0, help="CPU-bound processes beside every mission")
     parser.add_argument("--first-seed", type=int, default=1)
+    parser.add_argument(
+        "--dispatch", choices=["synchronous", "asynchronous"], default=None, help="default: the mission's"
+    )
     parser.add_argument("--compare-speedups", default=None, metavar="X,Y,...")
     parser.add_argument("--seed", type=int, default=1, help="the seed of --compare-speedups")
     args = parser.parse_args()

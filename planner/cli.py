@@ -78,6 +78,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--jobs", type=_int_at_least(1), default=os.cpu_count() or 1, help="worker processes (all cores)"
     )
     _add_stop_option(simulate)
+    _add_dispatch_option(simulate)
     simulate.add_argument(
         "--scheduler", metavar="ADDRESS", help="run the trials on this Dask cluster (tcp://host:8786)"
     )
@@ -102,6 +103,7 @@ def build_parser() -> argparse.ArgumentParser:
         type=Path,
         help="write the flight log (MCAP) here (default: logs/<UTC time>-<site>.mcap)",
     )
+    _add_dispatch_option(run)
     run.set_defaults(handler=_run)
 
     replay = commands.add_parser(
@@ -184,6 +186,29 @@ def _add_stop_option(parser: argparse.ArgumentParser) -> None:
         help="stop each trial when the requirement is met (the paper's rule, default) or only by the "
         "mission's own [stop] rule (evidence or stall, and the budget), scoring what it declared at the end",
     )
+
+
+def _add_dispatch_option(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--dispatch",
+        choices=["synchronous", "asynchronous"],
+        help="override the mission's [algorithm] dispatch: every robot waits for the slowest "
+        "(synchronous) or each is re-tasked as soon as its own reading is in (asynchronous; the "
+        "default improved engine only)",
+    )
+
+
+def with_dispatch(mission: Mission, dispatch: str | None) -> Mission:
+    """The mission with ``--dispatch`` applied (one clear message when the engine has no such mode)."""
+    if dispatch is None or dispatch == mission.algorithm.dispatch:
+        return mission
+    import dataclasses
+
+    try:
+        algorithm = dataclasses.replace(mission.algorithm, dispatch=dispatch)
+    except ValueError as exc:
+        raise MissionError(f"--dispatch {dispatch}: {exc}") from None
+    return dataclasses.replace(mission, algorithm=algorithm)
 
 
 def _add_executor_options(parser: argparse.ArgumentParser) -> None:
@@ -412,7 +437,11 @@ def _simulate(args: argparse.Namespace, mission: Mission) -> int:
     if mission.simulation is None:
         print(f"{args.mission}: no [simulation] block: nothing to simulate", file=sys.stderr)
         return 2
-    mission = with_algorithm(mission, args.algorithm)
+    try:
+        mission = with_dispatch(with_algorithm(mission, args.algorithm), args.dispatch)
+    except MissionError as exc:
+        print(f"planner simulate: error: {exc}", file=sys.stderr)
+        return 2
     from planner.experiments.executor import ExecutorError
 
     try:
@@ -515,6 +544,11 @@ def _run_mission(args: argparse.Namespace, mission: Mission, sigterm: _RunSigter
     from planner.log.records import RunInfo
     from planner.report import LiveView, print_sources
 
+    try:
+        mission = with_dispatch(mission, args.dispatch)
+    except MissionError as exc:
+        print(f"planner run: error: {exc}", file=sys.stderr)
+        return 2
     if mission.vehicles is None and mission.simulation is None:
         print(
             f"{args.mission}: neither [vehicles] to connect to nor [simulation] for mock vehicles",

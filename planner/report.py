@@ -48,6 +48,11 @@ def print_summary(mission: str, seed: int, s: Summary) -> None:
     overrun = "-" if s.median_overrun is None else f"{s.median_overrun:.2f}"
     table.add_row("median overrun", overrun + " (search time at the stop / found time)")
     table.add_row("median coverage time", _hours(s.median_covered_time_h) + " (every free cell sampled)")
+    table.add_row(
+        "median vehicles' time",
+        _hours(s.median_vehicle_time_h)
+        + f" at the stop, {_hours(s.median_found_vehicle_time_h)} when found (time on station included)",
+    )
     error = s.mean_localisation_error_m
     table.add_row("mean localisation error", "-" if error is None else f"{error:.2f} m")
     table.add_row("mean distance flown", f"{s.mean_distance_m:.0f} m (all robots)")

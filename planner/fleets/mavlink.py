@@ -26,7 +26,7 @@ from planner.fleets.leg import CLOCK_STALL_MARGIN_S, Leg, Step, longest_leg_s
 from planner.fleets.nest import nest_reading, settled_for
 from planner.fleets.watchdog import Watchdog
 from planner.mavlink import protocol
-from planner.mavlink.clock import FleetClock
+from planner.mavlink.clock import FleetClock, Mark
 from planner.mavlink.link import Link, wait_readable
 from planner.mavlink.signing import SigningKey
 from planner.mavlink.vehicle import VehicleTracker
@@ -127,8 +127,11 @@ class MavlinkFleet:
         self.asynchronous = asynchronous
         self._legs: dict[int, Leg] = {}
         """Asynchronous: each vehicle's open leg, across reports."""
-        self._leg_marks: dict[int, object] = {}
-        self._report_mark: object | None = None
+        self._leg_marks: dict[int, Mark] = {}
+        self._report_mark: Mark | None = None
+        """Asynchronous: the fleet clock's mark at the first dispatch; reports are timed from it."""
+        self._reported_s = 0.0
+        """Asynchronous: the fleet clock (from ``_report_mark``) at the last report."""
         self._done_s: dict[int, float] = {}
         """Each vehicle's own time when its last leg was done (its wait for the next target starts)."""
         self.flying_s = 0.0
@@ -382,7 +385,7 @@ class MavlinkFleet:
     def _any_open(self, legs: dict[int, Leg]) -> bool:
         return any(leg.open and rid in self.active for rid, leg in legs.items())
 
-    def _stepper(self, legs: dict[int, Leg], marks: dict[int, object]) -> Callable[[], None]:
+    def _stepper(self, legs: dict[int, Leg], marks: dict[int, Mark]) -> Callable[[], None]:
         """One look at every open leg: confirmations, arrivals, dwell, resends."""
 
         def step() -> None:
@@ -435,12 +438,11 @@ class MavlinkFleet:
             self.flying_s += legs[rid].done_s - legs[rid].start_s
         if dropped is None:
             elapsed = max((legs[rid].done_s - legs[rid].start_s for rid in done), default=0.0)
-        else:  # the fleet clock from the previous report to this one
-            now = self.clock.mark()
-            elapsed = (
-                0.0 if self._report_mark is None else self.clock.since(self._report_mark, self.reachable)
-            )
-            self._report_mark = now
+        else:  # the fleet clock from the previous report to this one, read from one mark: the
+            # robust maximum of many short spans would add up to more than the whole
+            assert self._report_mark is not None
+            now = self.clock.since(self._report_mark, self.reachable)
+            elapsed, self._reported_s = max(0.0, now - self._reported_s), max(now, self._reported_s)
         rejoining = (self.watchdog.rejoined | set(heard_without_reading)) - self.lost - set(done)
         self.watchdog.rejoined.clear()
         path = self._path_samples({rid: legs[rid].start_s for rid in done})

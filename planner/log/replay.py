@@ -32,7 +32,15 @@ def logged_mission(log: LogContents) -> Mission:
         mission = parse_mission_text(log.mission_text, f"{log.path}:{r.MISSION_ATTACHMENT}")
     except MissionError as exc:
         raise LogError(f"{log.path}: the logged mission file does not load ({exc})") from None
-    return as_flown_before_evidence(mission, _logged_section(log, "stop"), _logged_section(log, "algorithm"))
+    algorithm = _logged_section(log, "algorithm")
+    mission = as_flown_before_evidence(mission, _logged_section(log, "stop"), algorithm)
+    dispatch = algorithm.get("dispatch")
+    if dispatch in ("synchronous", "asynchronous") and dispatch != mission.algorithm.dispatch:
+        # flown with ``planner run --dispatch``: the mission file says otherwise
+        mission = dataclasses.replace(
+            mission, algorithm=dataclasses.replace(mission.algorithm, dispatch=dispatch)
+        )
+    return mission
 
 
 def as_flown_before_evidence(mission: Mission, stop: dict[str, Any], algorithm: dict[str, Any]) -> Mission:
