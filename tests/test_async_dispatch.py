@@ -5,6 +5,9 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -167,7 +170,10 @@ def test_against_the_mock_an_asynchronous_mission_declares_the_simulated_sources
         mock.stop()
     data = result.to_dict(mission)
     assert data["success"] and data["dispatch"] == "asynchronous", (data, events[-10:])
-    assert data["hover_share"] is not None and data["hover_share"] < 0.1
+    # synchronous, this site's vehicles wait about 40% of their leg time (the slowest holds every
+    # generation); what is left asynchronously is the link and the ground station, in vehicle
+    # seconds at speed-up 50 (about 10%), and the 2 Hz confirmation stream's delay
+    assert data["hover_share"] is not None and data["hover_share"] < 0.25
     simulated = run_trial(mission, seed=1, trial=0, stop_mode="mission")
     assert simulated.success
     flown = np.array([[s["x"], s["y"]] for s in data["sources"]])
@@ -177,3 +183,24 @@ def test_against_the_mock_an_asynchronous_mission_declares_the_simulated_sources
     assert (gap <= mission.algorithm.territory_side / 2).all(), (flown, expected)
     check = verify(read_log(path))
     assert check.ok, check.divergence
+
+
+def test_simulate_dispatch_option_and_its_refusal_for_the_paper_engine():
+    cmd = [sys.executable, "-m", "planner.cli", "simulate"]
+    ok = subprocess.run(
+        [*cmd, str(BUSY), "--trials", "2", "--jobs", "1", "--dispatch", "asynchronous", "--json"],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert ok.returncode == 0, ok.stderr
+    data = json.loads(ok.stdout)
+    assert data["success_rate"] == 1.0 and data["median_vehicle_time_h"] == data["median_search_time_h"]
+    refused = subprocess.run(
+        [*cmd, str(SITE), "--trials", "1", "--dispatch", "asynchronous"],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert refused.returncode == 2 and "Traceback" not in refused.stderr
+    assert 'default "improved" engine only' in refused.stderr and "improved-paper" in refused.stderr

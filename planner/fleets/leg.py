@@ -44,6 +44,8 @@ class Leg:
     sent_s: float
     """The vehicle's clock when the target was last sent."""
     confirmed: bool = False
+    confirmed_s: float | None = None
+    """The vehicle's clock when it was first seen holding this target."""
     arrived_s: float | None = None
     done_s: float | None = None
     timed_out: bool = False
@@ -72,7 +74,7 @@ class Leg:
         result = Step.WAIT
         if not self.confirmed:
             if tracker.target is not None and confirms(tracker.target, self.goal, origin):
-                self.confirmed = True
+                self.confirmed, self.confirmed_s = True, now
             elif now - self.sent_s >= RESEND_S:
                 self.sent_s = now
                 result = Step.RESEND

@@ -135,9 +135,10 @@ class MavlinkFleet:
         self._done_s: dict[int, float] = {}
         """Each vehicle's own time when its last leg was done (its wait for the next target starts)."""
         self.flying_s = 0.0
-        """Vehicles' seconds from a target sent to its nest reading, summed over legs."""
+        """Vehicles' seconds from a target confirmed to its nest reading, summed over legs."""
         self.waited_s = 0.0
-        """Vehicles' seconds from a nest reading to the next target, summed over legs."""
+        """Vehicles' seconds from a nest reading to the vehicle holding its next target (waiting
+        for the others, and for the ground station and the link), summed over legs."""
         self._leg_speeds: dict[int, float | None] = {}
         """DO_CHANGE_SPEED sent with each vehicle's current target (``_speed_for``)."""
         self._legs_flown: dict[int, int] = {}
@@ -373,9 +374,6 @@ class MavlinkFleet:
             # synchronous: by the generation; asynchronous: by the vehicle's own legs
             self._leg_speeds[rid] = self._speed_for(flown if self.asynchronous else targets.generation)
             self._send_target(rid, goal)
-            done_s = self._done_s.pop(rid, None)
-            if done_s is not None and now >= done_s:
-                self.waited_s += now - done_s
         self.counts["targets_sent"] += len(legs)
         return legs
 
@@ -399,7 +397,11 @@ class MavlinkFleet:
                 ) is (Step.RESEND):
                     self.counts["targets_resent"] += 1
                     self._send_target(rid, leg.goal)
-                self.counts["targets_confirmed"] += leg.confirmed and not was_confirmed
+                if leg.confirmed and not was_confirmed:
+                    self.counts["targets_confirmed"] += 1
+                    done_s = self._done_s.pop(rid, None)
+                    if done_s is not None and leg.confirmed_s is not None and leg.confirmed_s >= done_s:
+                        self.waited_s += leg.confirmed_s - done_s
                 for note in leg.notes:
                     self.events(f"vehicle {rid}: {note}")
                 leg.notes.clear()
@@ -435,7 +437,8 @@ class MavlinkFleet:
         )
         for rid in done:
             self._done_s[rid] = legs[rid].done_s
-            self.flying_s += legs[rid].done_s - legs[rid].start_s
+            leg = legs[rid]
+            self.flying_s += leg.done_s - (leg.start_s if leg.confirmed_s is None else leg.confirmed_s)
         if dropped is None:
             elapsed = max((legs[rid].done_s - legs[rid].start_s for rid in done), default=0.0)
         else:  # the fleet clock from the previous report to this one, read from one mark: the
@@ -458,7 +461,8 @@ class MavlinkFleet:
         )
 
     def hover_share(self) -> float | None:
-        """Share of the vehicles' time in the search spent done and waiting for the next target."""
+        """Share of the vehicles' leg time spent done and waiting for the next target: from each
+        nest reading to the vehicle confirming its next target, over that plus confirmation to reading."""
         total = self.flying_s + self.waited_s
         return None if total <= 0 else self.waited_s / total
 
