@@ -16,22 +16,14 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import time
-from pathlib import Path
 from statistics import median
+
+from stop_rule import MISSIONS, SCENARIOS  # the same scenarios as issue 15's benchmark
 
 from planner.experiments.layouts import random_layouts
 from planner.experiments.montecarlo import run_cells, summarise
 from planner.mission import Mission, load_mission
 
-MISSIONS = Path(__file__).resolve().parent.parent / "missions"
-SCENARIOS = (
-    "paper-2-sources",
-    "paper-4-sources",
-    "paper-6-sources",
-    "paper-7-sources",
-    "paper-far-start",
-    "small-swarm",
-)
 MODES = ("synchronous", "asynchronous")
 
 
