@@ -387,10 +387,15 @@ class MavlinkFleet:
         """One look at every open leg: confirmations, arrivals, dwell, resends."""
 
         def step() -> None:
+            reachable = self.reachable
+            since: dict[int, float] = {}  # one reading per mark: every leg of a dispatch shares it
             for rid, leg in legs.items():
                 if rid in self.lost or rid in self.retired or not leg.open:
                     continue
-                fleet_s = self.clock.since(marks[rid], self.reachable)
+                mark = marks[rid]
+                fleet_s = since.get(id(mark))
+                if fleet_s is None:
+                    fleet_s = since[id(mark)] = self.clock.since(mark, reachable)
                 was_confirmed = leg.confirmed
                 if leg.step(
                     self.trackers[rid], self.local_position(rid), fleet_s, self.flight, self.origin
