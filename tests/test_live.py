@@ -195,10 +195,17 @@ def test_run_live_serves_the_map_and_every_generation_as_the_log_has_them(live_r
     maps = live_run.planner["/planner/map"]
     assert maps and all(json.loads(m["geojson"])["type"] == "FeatureCollection" for m in maps)
     assert any("declared source" in json.dumps(m) for m in maps)
-    # the first generation may come twice: published as its channel was advertised, and sent again
-    # (latched) when the client's subscription came in
-    generations = list(dict.fromkeys(g["generation"] for g in live_run.planner["/planner/generation"]))
-    assert generations == [g.generation for g in logged.generations]
+    # A client subscribes only after the channel is advertised, i.e. after the first generation was
+    # published: what came before its subscription reached the server is missed, except the newest,
+    # which is sent again (latched) on subscribing and may arrive beside or after a live one.
+    # From the first generation the client holds on, every generation must come, in order.
+    received = [g["generation"] for g in live_run.planner["/planner/generation"]]
+    logged_numbers = [g.generation for g in logged.generations]
+    first = min(received)
+    assert sorted(set(received)) == [n for n in logged_numbers if n >= first]
+    assert first <= logged_numbers[len(logged_numbers) // 2], (received, logged_numbers)
+    live = [n for i, n in enumerate(received) if n > max(received[:i], default=-1)]
+    assert live == sorted(set(received))
 
 
 def test_a_latched_topic_is_sent_again_to_a_client_that_subscribes_after_it_was_published():
