@@ -12,7 +12,9 @@ ended after it. Prints one line per mission and the totals: successes with a 95%
 median and largest wall time, median mission time (the vehicles' clock), the achieved speed-up,
 the flight time (first takeoff to last landing) and the last declaration's mission time with their
 quartiles, the share of the vehicles' search time spent hovering while waiting for the next target
-(``hover_share``), and the lowest battery any vehicle landed with.
+(``hover_share``), the ground station's own time from a report to the next targets sent (wall clock,
+p50 and p99: at speed-up S each millisecond of it is S of the vehicles hovering), and the lowest
+battery any vehicle landed with.
 
 ``--compare-speedups`` flies one seed at each speed-up and prints the mission time on the vehicles'
 clock, the declarations and the achieved speed-up side by side, with the largest spread of the
@@ -94,11 +96,13 @@ def describe(seed: int, data: dict | None, wall: float) -> str:
     battery = "-" if low is None else f"{low:.0f}%"
     hover = data.get("hover_share")
     waiting = "-" if hover is None else f"{hover:.0%}"
+    think = (data.get("ground_station_latency") or {}).get("report_to_targets")
+    thinking = "-" if think is None else f"{think['p50_ms']:.0f}/{think['p99_ms']:.0f} ms"
     return (
         f"seed {seed}: {'success' if data.get('success') else 'FAILED '} {len(data['sources'])} sources, "
         f"{data['generations']} generations, mission time {minutes:.1f} min, flight time {flight:.1f} min, "
         f"last declaration {last:.1f} min, hovering waiting {waiting}, lowest battery at landing {battery}, "
-        f"achieved {pace:.1f}x, "
+        f"achieved {pace:.1f}x, report to targets p50/p99 {thinking}, "
         f"lost {data['vehicles_lost']}, left out {left}, landed {landed}/{len(data['vehicles'])}, "
         f"wall {wall:.1f} s, {data['stopped_by']}"
     )
@@ -128,7 +132,7 @@ def missions(args: argparse.Namespace) -> None:
         flush=True,
     )
     walls, times, paces, successes = [], [], [], 0
-    flights, lasts, batteries, hovers = [], [], [], []
+    flights, lasts, batteries, hovers, thinks = [], [], [], [], []
     for seed in range(args.first_seed, args.first_seed + args.missions):
         data, wall = run_mission(args.mission, seed, args.speedup, args.hogs, args.dispatch)
         print(describe(seed, data, wall), flush=True)
@@ -148,6 +152,9 @@ def missions(args: argparse.Namespace) -> None:
             batteries.append(lowest_landing_battery(data))
         if data.get("hover_share") is not None:
             hovers.append(100 * data["hover_share"])
+        think = (data.get("ground_station_latency") or {}).get("report_to_targets")
+        if think is not None:
+            thinks.append((think["p50_ms"], think["p99_ms"]))
     low, high = wilson_interval(successes, args.missions)
     print(
         f"\nsuccess {successes}/{args.missions} = {successes / args.missions:.0%} "
@@ -167,6 +174,13 @@ def missions(args: argparse.Namespace) -> None:
         print(f"last declaration (mission time): {quartiles(lasts)} min")
     if hovers:
         print(f"share of vehicle time hovering, waiting for the next target: {quartiles(hovers)} %")
+    if thinks:
+        p50 = statistics.median(t[0] for t in thinks)
+        p99 = statistics.median(t[1] for t in thinks)
+        print(
+            f"ground station, from a report to the next targets sent (wall clock): median over missions "
+            f"of p50 {p50:.1f} ms, of p99 {p99:.1f} ms"
+        )
     if batteries:
         typical = statistics.median(batteries)
         print(f"lowest battery at landing: {min(batteries):.0f}% (median over missions {typical:.0f}%)")

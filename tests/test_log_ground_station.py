@@ -81,7 +81,9 @@ def flown(tmp_path_factory):
 
 def test_every_frame_sent_and_received_is_in_the_log_byte_for_byte(flown):
     result, log, recorders, _ = flown
-    assert result.stopped_by == "stalled: no new territory"
+    # the 50 Hz wall-clock cap makes the gas readings on the vehicles' clock as sparse as the machine
+    # is busy, so a starved run may spend its flight-time budget before the stall rule ends it
+    assert result.stopped_by in ("stalled: no new territory", "flight-time budget spent")
     assert not log.truncated and log.indexed
     for sysid, rec in recorders.items():
         out = log.frames[r.frame_topic(sysid, "out")]

@@ -19,38 +19,53 @@ def feed(gov: Governor, rtt_s: float, n: int, t0: float, period: float = 1.0) ->
 # ------------------------------------------------------------------------------------- governor
 def test_governor_lowers_the_speedup_on_long_round_trips_and_never_below_one() -> None:
     gov = Governor(100.0)
-    t = feed(gov, 0.5, 4, 0.0)
-    assert gov.speedup == 100.0  # too few samples to decide
+    t = feed(gov, 0.5, 1, 0.0)
+    assert gov.speedup == 100.0  # one late answer may be a reordering link
     t = feed(gov, 0.5, 1, t)
     assert gov.speedup == pytest.approx(50.0)  # by the overshoot: 0.25 s / 0.5 s
-    t = feed(gov, 0.5, 4, t)
+    t = feed(gov, 0.5, 1, t)
     assert gov.speedup == pytest.approx(50.0)  # a new decision needs new samples
     for _ in range(100):
-        t = feed(gov, 0.5, 5, t)
+        t = feed(gov, 0.5, 2, t)
     assert gov.speedup == 1.0
     assert Governor(0.5).floor == 0.5  # a requested slow-down is never governed below itself
 
 
+def test_governor_sees_the_ground_station_think_between_generations_that_a_median_would_miss() -> None:
+    """Nine of ten answers at once, one in ten 1 s late (the requests that came in while the ground
+    station worked out the next targets): the speed-up comes down until those are 0.25 s."""
+    gov = Governor(50.0)
+    t = 0.0
+    for k in range(60):
+        gov.add(t, t + (0.02 * gov.speedup if k % 10 == 9 else 0.01))
+        t += 0.5
+    assert gov.speedup == pytest.approx(12.5)
+
+
 def test_governor_ignores_round_trips_of_requests_sent_before_its_last_change() -> None:
     gov = Governor(100.0)
-    t = feed(gov, 2.0, 5, 0.0)
+    t = feed(gov, 2.0, 2, 0.0)
     assert gov.speedup == pytest.approx(25.0)  # 8x over the bound: down by the deepest step, 1/4
-    changed_at = t - 1 + 2.0  # the fifth answer's arrival
-    feed(gov, 3.0, 5, 0.0)  # late answers to requests sent before the change
+    changed_at = t - 1 + 2.0  # the second answer's arrival
+    feed(gov, 3.0, 3, 0.0)  # late answers to requests sent before the change
     assert gov.speedup == pytest.approx(25.0)
-    feed(gov, 0.3, 5, changed_at)
+    feed(gov, 0.3, 2, changed_at)
     assert gov.speedup == pytest.approx(20.0)  # just over the bound: the gentle step, 0.8
 
 
-def test_governor_raises_back_to_the_requested_speedup_and_holds_in_the_band() -> None:
+def test_governor_raises_back_only_after_a_quiet_spell_and_holds_in_the_band() -> None:
     gov = Governor(100.0)
     t = 0.0
-    for _ in range(10):
-        t = feed(gov, 1.0, 5, t) + 1.0
+    for _ in range(3):
+        t = feed(gov, 1.0, 2, t) + 1.0
     low = gov.speedup
-    assert low < 20
+    assert 1 < low < 20
+    t = feed(gov, 0.01, 9, t)  # enough answers, but not yet 10 s since the last change
+    assert gov.speedup == low
+    t = feed(gov, 0.01, 2, t)
+    assert gov.speedup == pytest.approx(low * 1.25)
     for _ in range(100):
-        t = feed(gov, 0.01, 5, t) + 1.0
+        t = feed(gov, 0.01, 11, t)
     assert gov.speedup == 100.0  # capped at the request
     before = gov.changes
     for rtt in (0.1, 0.15, 0.2, 0.25):  # inside the band: no change at all
@@ -80,8 +95,10 @@ def test_governor_rejects_nonsense() -> None:
         Governor(10.0, high_s=0.1, low_s=0.2)
     with pytest.raises(ValueError, match="up <"):
         Governor(10.0, up=3.0)
+    with pytest.raises(ValueError, match="min_samples"):
+        Governor(10.0, min_samples=1)
     gov = Governor(10.0)
-    assert gov.add(5.0, 4.0) == 10.0 and gov.median_s is None  # answered before sent: ignored
+    assert gov.add(5.0, 4.0) == 10.0 and gov.second_longest_s is None  # answered before sent: ignored
 
 
 # ---------------------------------------------------------------------------------------- clock

@@ -22,6 +22,7 @@ from planner.engine.geometry import Rect
 from planner.fleets import bringup, homing
 from planner.fleets.base import FlightReport, PathSamples
 from planner.fleets.errors import FleetError, MostVehiclesLost
+from planner.fleets.latency import Latencies
 from planner.fleets.leg import CLOCK_STALL_MARGIN_S, Leg, Step, longest_leg_s
 from planner.fleets.nest import nest_reading, settled_for
 from planner.fleets.watchdog import Watchdog
@@ -153,6 +154,12 @@ class MavlinkFleet:
         """DO_CHANGE_SPEED sent with each vehicle's current target (``_speed_for``)."""
         self._legs_flown: dict[int, int] = {}
         """Legs each vehicle has been given (asynchronous: its own deployment, then the search)."""
+        self.latency = Latencies()
+        self._read_wall: dict[int, float] = {}
+        """Wall time each vehicle's last nest reading was seen (its wait for the next target)."""
+        self._sent_wall: dict[int, float] = {}
+        """Wall time each vehicle's current target was first sent."""
+        self._report_wall: float | None = None
 
     # -- plumbing ------------------------------------------------------------------------------
 
@@ -439,6 +446,15 @@ class MavlinkFleet:
             # synchronous: by the generation; asynchronous: by the vehicle's own legs
             self._leg_speeds[rid] = self._speed_for(flown if self.asynchronous else targets.generation)
             self._send_target(rid, goal)
+        sent = time.monotonic()
+        for rid in legs:
+            self._sent_wall[rid] = sent
+            read = self._read_wall.pop(rid, None)
+            if read is not None:
+                self.latency.add("reading_to_target", sent - read)
+        if legs and self._report_wall is not None:
+            self.latency.add("report_to_targets", sent - self._report_wall)
+            self._report_wall = None
         self.counts["targets_sent"] += len(legs)
         return legs
 
@@ -464,12 +480,17 @@ class MavlinkFleet:
                 fleet_s = since.get(id(mark))
                 if fleet_s is None:
                     fleet_s = since[id(mark)] = self.clock.since(mark, reachable)
-                was_confirmed = leg.confirmed
+                was_confirmed, was_done = leg.confirmed, leg.done_s is not None
                 if leg.step(self.trackers[rid], fleet_s, self.flight, self.origin) is Step.RESEND:
                     self.counts["targets_resent"] += 1
                     self._send_target(rid, leg.goal)
+                if leg.done_s is not None and not was_done:
+                    self._read_wall[rid] = time.monotonic()
                 if leg.confirmed and not was_confirmed:
                     self.counts["targets_confirmed"] += 1
+                    sent = self._sent_wall.pop(rid, None)
+                    if sent is not None:
+                        self.latency.add("target_to_confirmation", time.monotonic() - sent)
                     done_s = self._done_s.pop(rid, None)
                     if done_s is not None and leg.confirmed_s is not None and leg.confirmed_s >= done_s:
                         self.waited_s += leg.confirmed_s - done_s
@@ -521,6 +542,7 @@ class MavlinkFleet:
         rejoining = (self.watchdog.rejoined | set(heard_without_reading)) - self.lost - set(done)
         self.watchdog.rejoined.clear()
         path = self._path_samples({rid: legs[rid].start_s for rid in done})
+        self._report_wall = time.monotonic()
         return FlightReport(
             tuple(done),
             report_pos,

@@ -30,6 +30,7 @@ from pathlib import Path
 from types import FrameType, TracebackType
 from typing import IO, Any, Protocol
 
+import numpy as np
 from mcap.data_stream import RecordBuilder
 from mcap.records import ChunkIndex
 from mcap.writer import CompressionType, Writer
@@ -345,18 +346,21 @@ class MissionLog:
 
 
 def generation_record(g: Generation, engine: ClassicalCSA, mission: Mission) -> r.GenerationRecord:
+    """What the log keeps of a generation. Built between one generation's readings and the next
+    targets, while the vehicles wait: numpy's ``tolist`` gives the floats without a Python loop."""
     best = engine.best
     territories = tuple(t.to_dict() for t in getattr(engine, "territories", []))
+    report, path = g.report, g.report.path
     return r.GenerationRecord(
         generation=g.targets.generation,
-        robot_ids=tuple(int(i) for i in g.targets.robot_ids),
-        targets=tuple((float(x), float(y)) for x, y in g.targets.positions),
-        reported_ids=tuple(int(i) for i in g.report.robot_ids),
-        positions=tuple((float(x), float(y)) for x, y in g.report.positions),
-        readings=tuple(float(v) for v in g.report.readings),
-        distances=tuple(float(d) for d in g.report.distances),
-        elapsed_s=float(g.report.elapsed_s),
-        rejoined=tuple(int(i) for i in g.report.rejoined),
+        robot_ids=tuple(_ints(g.targets.robot_ids)),
+        targets=tuple(map(tuple, _floats(g.targets.positions, 2))),
+        reported_ids=tuple(_ints(report.robot_ids)),
+        positions=tuple(map(tuple, _floats(report.positions, 2))),
+        readings=tuple(_floats(report.readings)),
+        distances=tuple(_floats(report.distances)),
+        elapsed_s=float(report.elapsed_s),
+        rejoined=tuple(_ints(report.rejoined)),
         search_time_s=float(g.search_time_s),
         best=None
         if best is None
@@ -364,14 +368,23 @@ def generation_record(g: Generation, engine: ClassicalCSA, mission: Mission) -> 
         territories=territories,
         declared_sources=tuple(declared_sources(engine, mission)),
         path=None
-        if g.report.path is None
+        if path is None
         else {
-            "robot_ids": [int(i) for i in g.report.path.robot_ids],
-            "positions": [[float(x), float(y)] for x, y in g.report.path.positions],
-            "readings": [float(v) for v in g.report.path.readings],
+            "robot_ids": _ints(path.robot_ids),
+            "positions": _floats(path.positions, 2),
+            "readings": _floats(path.readings),
         },
-        dropped=None if g.report.dropped is None else tuple(int(i) for i in g.report.dropped),
+        dropped=None if report.dropped is None else tuple(_ints(report.dropped)),
     )
+
+
+def _ints(values: Sequence[int] | np.ndarray) -> list[int]:
+    return np.asarray(values, dtype=np.int64).reshape(-1).tolist()
+
+
+def _floats(values: Sequence[float] | np.ndarray, columns: int | None = None) -> list[Any]:
+    array = np.asarray(values, dtype=float)
+    return (array.reshape(-1) if columns is None else array.reshape(-1, columns)).tolist()
 
 
 def declared_sources(engine: ClassicalCSA, mission: Mission) -> list[dict[str, float]]:
