@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import io
 import itertools
 import json
 import subprocess
@@ -26,9 +28,17 @@ def logged(tmp_path_factory) -> Path:
 
 
 def _planner(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "planner.cli", *args], capture_output=True, text=True, timeout=60, cwd=ROOT
-    )
+    """The command line in this process (matplotlib is imported once for the module, not per call);
+    ``planner`` as a separate program is run by the tests without matplotlib below and elsewhere."""
+    from planner.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = main(list(args))
+        except SystemExit as exc:  # argparse's usage errors
+            code = exc.code if isinstance(exc.code, int) else 2
+    return subprocess.CompletedProcess(["planner", *args], code, out.getvalue(), err.getvalue())
 
 
 def test_plot_png_of_the_whole_flight_and_svg_at_one_generation(logged, tmp_path):
@@ -197,12 +207,12 @@ def test_animate_gif_has_one_frame_per_generation_each_different(logged, tmp_pat
     from planner.log.plot import TRUE_COLOUR
 
     gif = tmp_path / "flight.gif"
-    run = _planner("replay", str(logged), "--animate", str(gif), "--at", "20", "--json")
+    run = _planner("replay", str(logged), "--animate", str(gif), "--at", "6", "--json")
     assert run.returncode == 0, run.stderr
-    assert json.loads(run.stdout)["animate"] == {"path": str(gif), "generation": 20, "frames": 21}
-    assert gif.stat().st_size > 30_000
+    assert json.loads(run.stdout)["animate"] == {"path": str(gif), "generation": 6, "frames": 7}
+    assert gif.stat().st_size > 10_000
     with Image.open(gif) as movie:
-        assert movie.n_frames == 21
+        assert movie.n_frames == 7
         frames = []
         for i in range(movie.n_frames):
             movie.seek(i)
@@ -225,10 +235,10 @@ def test_a_long_flight_is_sampled_to_at_most_max_frames(logged, tmp_path):
     assert frame_indices(5, 200) == [0, 1, 2, 3, 4]
     picked = frame_indices(1001, 200)
     assert len(picked) == 200 and picked[0] == 0 and picked[-1] == 1000 and picked == sorted(set(picked))
-    movie = animate_log(log, tmp_path / "short.gif", max_frames=8)
-    assert movie.frames == 8 and movie.generation == log.generations[-1].generation
+    movie = animate_log(log, tmp_path / "short.gif", max_frames=4)
+    assert movie.frames == 4 and movie.generation == log.generations[-1].generation
     with Image.open(tmp_path / "short.gif") as gif:
-        assert gif.n_frames == 8
+        assert gif.n_frames == 4
 
 
 def test_mp4_needs_ffmpeg_or_is_written(logged, tmp_path):

@@ -39,11 +39,11 @@ class Territory:
         return self.readings[self.best_square]
 
     def to_dict(self) -> dict:
-        return {
-            "squares": [list(s) for s in self.squares],
-            "readings": list(self.readings),
-            "generation": self.generation,
-            "source": list(self.source),
+        return {  # plain floats: numpy scalars pickle and serialise many times slower
+            "squares": np.asarray(self.squares, dtype=float).reshape(-1, 2).tolist(),
+            "readings": np.asarray(self.readings, dtype=float).reshape(-1).tolist(),
+            "generation": int(self.generation),
+            "source": [float(v) for v in self.source],
         }
 
     @classmethod

@@ -388,14 +388,17 @@ def _floats(values: Sequence[float] | np.ndarray, columns: int | None = None) ->
 
 
 def declared_sources(engine: ClassicalCSA, mission: Mission) -> list[dict[str, float]]:
-    out = []
-    for t in getattr(engine, "territories", []):
-        (x, y), reading = t.source, t.source_reading
-        lat, lon, _ = to_geodetic(mission.site.origin, x, y, 0.0)
-        out.append(
-            {"x": float(x), "y": float(y), "lat": float(lat), "lon": float(lon), "concentration": reading}
+    territories = list(getattr(engine, "territories", []))
+    if not territories:
+        return []
+    xy = np.array([t.source for t in territories], dtype=float).reshape(-1, 2)
+    lat, lon, _ = to_geodetic(mission.site.origin, xy[:, 0], xy[:, 1], 0.0)  # one call: pymap3d is slow
+    return [
+        {"x": x, "y": y, "lat": la, "lon": lo, "concentration": float(t.source_reading)}
+        for (x, y), la, lo, t in zip(
+            xy.tolist(), np.ravel(lat).tolist(), np.ravel(lon).tolist(), territories, strict=True
         )
-    return out
+    ]
 
 
 def _lonlat(mission: Mission, x: float, y: float) -> list[float]:

@@ -43,14 +43,30 @@ def separate(
     moved = 0
     for value in np.unique(layer):
         members = np.flatnonzero(layer == value)
-        placed: list[np.ndarray] = list(held[held_layer == value])
+        base = held[held_layer == value]
+        if not _any_conflict(pos[members], base, min_distance):
+            continue  # the usual case: placing them in order would move none
+        placed = np.empty((len(base) + len(members), 2))
+        placed[: len(base)] = base
+        count = len(base)
         for k in members:
             point = pos[k]
-            if placed and _too_close(point[None], np.array(placed), min_distance)[0]:
-                pos[k] = _nearest_clear(point, np.array(placed), area, min_distance)
+            if count and _too_close(point[None], placed[:count], min_distance)[0]:
+                pos[k] = _nearest_clear(point, placed[:count], area, min_distance)
                 moved += 1
-            placed.append(pos[k])
+            placed[count] = pos[k]
+            count += 1
     return pos, moved
+
+
+def _any_conflict(targets: np.ndarray, held: np.ndarray, d: float) -> bool:
+    """Whether any target is closer than ``d`` to another target or to a held goal (held goals are
+    never checked against each other: they are not moved)."""
+    if len(targets) > 1:
+        gaps = np.linalg.norm(targets[:, None, :] - targets[None, :, :], axis=-1)
+        if (gaps[np.triu_indices(len(targets), 1)] < d).any():
+            return True
+    return bool(len(held)) and bool(_too_close(targets, held, d).any())
 
 
 def _too_close(points: np.ndarray, placed: np.ndarray, d: float) -> np.ndarray:
