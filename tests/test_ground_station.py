@@ -119,6 +119,16 @@ def test_planner_run_with_embedded_mock_vehicles_writes_its_result(tmp_path):
         assert {"x", "y", "lat", "lon"} <= set(s)
         assert 51.45 < s["lat"] < 51.46 and -2.59 < s["lon"] < -2.58
     assert "sources declared" in run.stdout
+    # the ground station's own delays: one report-to-targets span per search generation after the
+    # first, one reading-to-target span per vehicle and leg but the last, a confirmation per target
+    latency = data["ground_station_latency"]
+    assert set(latency) == {"report_to_targets", "reading_to_target", "target_to_confirmation"}
+    assert latency["report_to_targets"]["count"] == data["generations"]
+    counts = data["ground_station"]
+    assert latency["target_to_confirmation"]["count"] == counts["targets_confirmed"]
+    assert 0 < latency["reading_to_target"]["count"] < counts["targets_sent"]
+    for span in latency.values():
+        assert 0 <= span["p50_ms"] <= span["p99_ms"] <= span["max_ms"]
 
 
 def test_a_vehicle_that_never_answers_is_named(mission, tmp_path):
