@@ -59,6 +59,21 @@ class Completion:
         return 1.0 if self.free_cells == 0 else 1.0 - self.unsampled_cells / self.free_cells
 
 
+def unexplained_cells(
+    labels: NDArray[np.int32], count: int, owned: NDArray[np.bool_], gas: NDArray[np.bool_], peak: FloatArray
+) -> int:
+    """Gas cells in no explained component of ``labels`` (1..count): a component is explained when
+    a territory is in it and no free cell of it reads more than the territory's cells do."""
+    flat = labels.ravel()
+    inside = np.full(count + 1, -np.inf)
+    outside = np.full(count + 1, -np.inf)
+    np.maximum.at(inside, flat[owned.ravel()], peak.ravel()[owned.ravel()])
+    np.maximum.at(outside, flat[gas.ravel()], peak.ravel()[gas.ravel()])
+    explained = np.isfinite(inside) & (outside <= inside)
+    explained[0] = False
+    return int((gas.ravel() & ~explained[flat]).sum())
+
+
 class SearchEvidence:
     """Every reading the swarm has taken, binned in coverage cells: the stop rule's memory."""
 
@@ -73,6 +88,7 @@ class SearchEvidence:
         self.sampled = np.zeros(self.shape, dtype=bool)
         self.peak = np.full(self.shape, -np.inf)
         """The highest reading taken in each cell."""
+        self._owned_cache: tuple[tuple[bytes, float], NDArray[np.bool_]] | None = None
         iy, ix = np.indices(self.shape)
         self.centres = np.stack(
             [
@@ -105,25 +121,27 @@ class SearchEvidence:
         cannot reach past a territory as done; they count as sampled.
         """
         centres = np.asarray(territory_centres, dtype=float).reshape(-1, 2)
-        flat = self.centres.reshape(-1, 2)
-        owned = in_squares(flat, centres, half_side).reshape(self.shape)
+        owned = self._owned(centres, half_side)
         sampled = self.sampled if visited is None or visited.shape != self.shape else self.sampled | visited
         free = ~owned
         gas = free & (self.peak >= self.threshold)
         unexplained = 0
         if gas.any():
             labels, count = ndimage.label(gas | owned, structure=EIGHT_NEIGHBOURS)
-            index = np.arange(1, count + 1)
-            inside = ndimage.maximum(np.where(owned, self.peak, -np.inf), labels, index)
-            outside = ndimage.maximum(np.where(gas, self.peak, -np.inf), labels, index)
-            # a component is explained when a territory is in it and no free cell of it reads more
-            explained = index[np.isfinite(inside) & (outside <= inside)]
-            unexplained = int((gas & ~np.isin(labels, explained)).sum())
+            unexplained = unexplained_cells(labels, count, owned, gas, self.peak)
         return Completion(
             unsampled_cells=int((free & ~sampled).sum()),
             unexplained_cells=unexplained,
             free_cells=int(free.sum()),
         )
+
+    def _owned(self, centres: FloatArray, half_side: float) -> NDArray[np.bool_]:
+        """Cells whose centre lies in a territory; the last answer is kept (territories rarely change)."""
+        key = (centres.tobytes(), half_side)
+        if self._owned_cache is None or self._owned_cache[0] != key:
+            owned = in_squares(self.centres.reshape(-1, 2), centres, half_side).reshape(self.shape)
+            self._owned_cache = (key, owned)
+        return self._owned_cache[1]
 
     def _cells(self, points: FloatArray) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
         rows, cols = self.shape

@@ -23,7 +23,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from planner.engine.config import SearchConfig
-from planner.engine.geometry import FloatArray
+from planner.engine.geometry import FloatArray, distances, finite_or_zero
 from planner.engine.improved import ImprovedCSA
 from planner.engine.levy import cap_length, levy_steps
 from planner.engine.territory import AreaExhausted, Territory, free_fallback_points, merge_near
@@ -103,6 +103,7 @@ class ExtendedCSA(ImprovedCSA):
         ext = self.config.extensions
         self._extended = bool(ext.flight_cap or ext.local_best or ext.coverage)
         self._cell = coverage_cell(self.config)
+        self._lower = self.area.lower
         self._shape = (
             max(1, int(np.ceil(self.area.height / self._cell))),
             max(1, int(np.ceil(self.area.width / self._cell))),
@@ -123,10 +124,10 @@ class ExtendedCSA(ImprovedCSA):
         self.radius = ext.local_radius or neighbourhood_radius(
             self.config.n_hat, len(self.robot_ids), self.area.area
         )
-        self._free_points: tuple[bytes, FloatArray] | None = None
-        self._free_graph: tuple[bytes, csr_matrix] | None = None
-        """The free coverage cells' neighbour graph for the current territory squares (a cache)."""
-        """The free fallback points of the current territory squares, keyed by their centres (a cache)."""
+        self._geometry_key: bytes | None = None
+        self._geometry_cache: dict[str, Any] = {}
+        """What depends only on the territory squares (free points, free cells, their graph and
+        path lengths), for the squares whose centres are ``_geometry_key`` (``_per_geometry``)."""
         self.peak_estimates = np.empty((0, 2))
         """The groups' peak estimates of the last declaration step (GPS-aware declaration only)."""
         self.peak_runs = np.empty(0, dtype=np.int64)
@@ -224,7 +225,7 @@ class ExtendedCSA(ImprovedCSA):
             return None if peak is None or peak[1] < gate else peak
         centre = self.positions[members[np.argmax(self.readings[members])]]
         fitness = np.where(self._eligible_nests(), self.nest_fitness, -np.inf)
-        offset = np.abs(np.nan_to_num(self.nest_positions) - centre).max(axis=1)
+        offset = np.abs(finite_or_zero(self.nest_positions) - centre).max(axis=1)
         near = offset <= self.config.territory_side / 2
         fitness = np.where(near, fitness, -np.inf)
         k = int(np.argmax(fitness))
@@ -300,7 +301,7 @@ class ExtendedCSA(ImprovedCSA):
         along = self._free_path_lengths(self._cell_index(g))  # (k, cells) from each goal's cell
         rows = np.arange(len(o))
         reach = self.config.extensions.flight_cap or np.inf
-        near = np.linalg.norm(free[None, :, :] - o[:, None, :], axis=-1) <= reach + 1e-9
+        near = distances(o, free) <= reach + 1e-9
         to_goal = np.where(near, along[:, self._cell_index(free)], np.inf)
         pick = to_goal.argmin(axis=1)
         best = to_goal[rows, pick]
@@ -311,10 +312,17 @@ class ExtendedCSA(ImprovedCSA):
         out[moved] = free[pick[progress]]
         return out
 
+    def _per_geometry(self) -> dict[str, Any]:
+        """The cache of values derived from the current territory squares alone."""
+        key = self._centres.tobytes()
+        if self._geometry_key != key:
+            self._geometry_key, self._geometry_cache = key, {}
+        return self._geometry_cache
+
     def _cell_index(self, points: FloatArray) -> NDArray[np.intp]:
         """Flat index (row-major over ``visited``) of the coverage cell of each point."""
         rows, cols = self._shape
-        scaled = np.floor((np.nan_to_num(points) - self.area.lower) / self._cell)
+        scaled = np.floor((finite_or_zero(points) - self._lower) / self._cell)
         ix = np.clip(scaled[:, 0], 0, cols - 1).astype(np.intp)
         iy = np.clip(scaled[:, 1], 0, rows - 1).astype(np.intp)
         return iy * cols + ix
@@ -322,13 +330,24 @@ class ExtendedCSA(ImprovedCSA):
     def _free_path_lengths(self, cells: NDArray[np.intp]) -> FloatArray:
         """Shortest 8-neighbour path lengths (metres) from each of ``cells`` to every coverage cell
         through cells whose centres lie outside every territory (inf where none leads)."""
-        key = self._centres.tobytes()
-        if self._free_graph is None or self._free_graph[0] != key:
-            self._free_graph = (
-                key,
-                free_cell_graph(self._shape, ~self.in_territory(self._cell_centres), self._cell),
-            )
-        return np.atleast_2d(dijkstra(self._free_graph[1], directed=False, indices=cells))
+        cache = self._per_geometry()
+        graph = cache.get("graph")
+        if graph is None:
+            graph = cache["graph"] = free_cell_graph(self._shape, self._free_cells(), self._cell)
+        rows: dict[int, FloatArray] = cache.setdefault("paths", {})
+        missing = sorted({int(c) for c in cells} - rows.keys())
+        if missing:  # each source's lengths are its own: computing them apart changes no value
+            found = np.atleast_2d(dijkstra(graph, directed=False, indices=missing))
+            rows.update(zip(missing, found, strict=True))
+        return np.array([rows[int(c)] for c in cells]).reshape(len(cells), -1)
+
+    def _free_cells(self) -> NDArray[np.bool_]:
+        """Which coverage cells have their centre outside every territory (flat, row-major)."""
+        cache = self._per_geometry()
+        free = cache.get("free_cells")
+        if free is None:
+            free = cache["free_cells"] = ~self.in_territory(self._cell_centres)
+        return free
 
     def _give_up_blocked_cells(self, origins: FloatArray, goals: FloatArray, capped: FloatArray) -> None:
         """Mark as sampled the goal cells a robot cannot get nearer to: its capped flight ends in a
@@ -354,7 +373,7 @@ class ExtendedCSA(ImprovedCSA):
             return np.full(len(idx), -1, dtype=np.intp)
         if not self.config.extensions.local_best:
             return np.full(len(idx), gas[np.argmax(fitness[gas])], dtype=np.intp)
-        d = np.linalg.norm(self.positions[idx, None, :] - self.nest_positions[None, gas, :], axis=-1)
+        d = distances(self.positions[idx], self.nest_positions[gas])
         score = np.where(d <= self.radius, fitness[gas][None, :], -np.inf)
         pick = score.argmax(axis=1)
         return np.where(np.isfinite(score[np.arange(len(idx)), pick]), gas[pick], -1)
@@ -364,16 +383,18 @@ class ExtendedCSA(ImprovedCSA):
 
         Asynchronous: the cells other robots are already flying to are taken (the assignment that
         keeps a synchronous generation's robots apart)."""
-        unsampled = ~self.visited.ravel()
-        if self.pending.any():
-            unsampled[self._cell_index(self.pending_targets[self.pending])] = False
-        open_cells = self._cell_centres[unsampled]
-        if len(self._centres):
-            open_cells = open_cells[~self.in_territory(open_cells)]
-        if len(open_cells) == 0 or len(origins) == 0:
+        if len(origins) == 0:
             return fallback
-        cost = np.linalg.norm(origins[:, None, :] - open_cells[None, :, :], axis=-1)
-        cost = np.minimum(np.nan_to_num(cost, nan=np.inf), 1e12)  # absurd reported positions stay feasible
+        open_ = ~self.visited.ravel() & self._free_cells()
+        if self.pending.any():
+            open_[self._cell_index(self.pending_targets[self.pending])] = False
+        open_cells = self._cell_centres[open_]
+        if len(open_cells) == 0:
+            return fallback
+        cost = distances(origins, open_cells)
+        if not np.isfinite(cost).all():
+            cost = np.nan_to_num(cost, nan=np.inf)
+        cost = np.minimum(cost, 1e12)  # absurd reported positions stay feasible
         rows, cols = linear_sum_assignment(cost)
         out = open_cells[cost.argmin(axis=1)]
         out[rows] = open_cells[cols]
@@ -396,18 +417,20 @@ class ExtendedCSA(ImprovedCSA):
 
     def _free_fallback(self) -> FloatArray:
         """The deterministic free points outside every territory (cached per territory geometry)."""
-        key = self._centres.tobytes()
-        if self._free_points is None or self._free_points[0] != key:
-            side = self.config.territory_side
-            self._free_points = (key, free_fallback_points(self.area, self._centres, side))
-        return self._free_points[1]
+        cache = self._per_geometry()
+        free = cache.get("free_points")
+        if free is None:
+            free = cache["free_points"] = free_fallback_points(
+                self.area, self._centres, self.config.territory_side
+            )
+        return free
 
     def _nearest_free(self, points: FloatArray) -> FloatArray | None:
         """For each point, the nearest of the deterministic free points outside every territory."""
         free = self._free_fallback()
         if len(free) == 0:
             return None
-        return free[np.linalg.norm(points[:, None, :] - free[None, :, :], axis=-1).argmin(axis=1)]
+        return free[distances(points, free).argmin(axis=1)]
 
     # -- serialisation -------------------------------------------------------------------------
 

@@ -80,6 +80,19 @@ class Rect:
         return np.column_stack([gx.ravel(), gy.ravel()])
 
 
+def finite_or_zero(values: FloatArray) -> FloatArray:
+    """``np.nan_to_num(values)`` without its cost when every value is finite (then ``values``
+    itself: do not write to the result)."""
+    return values if np.isfinite(values).all() else np.nan_to_num(values)
+
+
+def distances(points: FloatArray, others: FloatArray) -> FloatArray:
+    """(P, Q) Euclidean distances, bit for bit ``np.linalg.norm(points[:, None] - others[None], axis=-1)``
+    (which is this sum of squares under its Python overhead)."""
+    offset = points[:, None, :] - others[None, :, :]
+    return np.sqrt(np.add.reduce(offset * offset, axis=-1))
+
+
 def chebyshev_distance(points: FloatArray, centres: FloatArray) -> FloatArray:
     """max(|dx|, |dy|) from every point (P, 2) to every centre (S, 2): (P, S)."""
     offset = np.abs(points[:, None, :] - centres[None, :, :])

@@ -8,7 +8,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from planner.engine.cuckoo import ClassicalCSA
-from planner.engine.geometry import FloatArray, in_squares, union_area
+from planner.engine.geometry import FloatArray, finite_or_zero, in_squares, union_area
 from planner.engine.territory import (
     Territory,
     expel,
@@ -28,6 +28,7 @@ class ImprovedCSA(ClassicalCSA):
     def _init_extension(self) -> None:
         self.territories: list[Territory] = []
         self.expelled = 0
+        self._eligible_cache: tuple[int, NDArray[np.bool_]] | None = None
         self.best_history: list[tuple[float, float]] = []
         """Positions of the best in T0 after each of the last ``settle_generations`` tells."""
         self._rebuild_geometry()
@@ -50,10 +51,15 @@ class ImprovedCSA(ClassicalCSA):
     # -- hooks into the classical search -----------------------------------------------------
 
     def _eligible_nests(self) -> NDArray[np.bool_]:
+        """T0's nests (8); cached until the nests or territories change (do not write to it)."""
+        cached = self._eligible_cache
+        if cached is not None and cached[0] == self._version:
+            return cached[1]
         eligible = np.isfinite(self.nest_fitness)
         if len(self._centres):
             reach = self._half + self.config.territory_margin
-            eligible &= ~in_squares(np.nan_to_num(self.nest_positions), self._centres, reach)
+            eligible &= ~in_squares(finite_or_zero(self.nest_positions), self._centres, reach)
+        self._eligible_cache = (self._version, eligible)
         return eligible
 
     def _constrain(self, targets: FloatArray) -> FloatArray:
@@ -139,6 +145,7 @@ class ImprovedCSA(ClassicalCSA):
         self._half = self.config.territory_side / 2
         squares = [s for t in self.territories for s in t.squares]
         self._centres = np.array(squares, dtype=float).reshape(-1, 2)
+        self._version += 1
 
     # -- serialisation -----------------------------------------------------------------------
 
