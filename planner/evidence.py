@@ -89,6 +89,7 @@ class SearchEvidence:
         self.peak = np.full(self.shape, -np.inf)
         """The highest reading taken in each cell."""
         self._owned_cache: tuple[tuple[bytes, float], NDArray[np.bool_]] | None = None
+        self._components_cache: tuple[bytes, tuple[NDArray[np.int32], int]] | None = None
         iy, ix = np.indices(self.shape)
         self.centres = np.stack(
             [
@@ -127,13 +128,21 @@ class SearchEvidence:
         gas = free & (self.peak >= self.threshold)
         unexplained = 0
         if gas.any():
-            labels, count = ndimage.label(gas | owned, structure=EIGHT_NEIGHBOURS)
+            labels, count = self._components(gas | owned)
             unexplained = unexplained_cells(labels, count, owned, gas, self.peak)
         return Completion(
             unsampled_cells=int((free & ~sampled).sum()),
             unexplained_cells=unexplained,
             free_cells=int(free.sum()),
         )
+
+    def _components(self, cells: NDArray[np.bool_]) -> tuple[NDArray[np.int32], int]:
+        """8-connected components of ``cells``; the last answer is kept (the gas grows slowly)."""
+        key = cells.tobytes()
+        if self._components_cache is None or self._components_cache[0] != key:
+            labels, count = ndimage.label(cells, structure=EIGHT_NEIGHBOURS)
+            self._components_cache = (key, (labels, int(count)))
+        return self._components_cache[1]
 
     def _owned(self, centres: FloatArray, half_side: float) -> NDArray[np.bool_]:
         """Cells whose centre lies in a territory; the last answer is kept (territories rarely change)."""

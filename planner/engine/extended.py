@@ -124,6 +124,7 @@ class ExtendedCSA(ImprovedCSA):
         self.radius = ext.local_radius or neighbourhood_radius(
             self.config.n_hat, len(self.robot_ids), self.area.area
         )
+        self._fitness_cache: tuple[int, FloatArray, FloatArray] | None = None
         self._geometry_key: bytes | None = None
         self._geometry_cache: dict[str, Any] = {}
         """What depends only on the territory squares (free points, free cells, their graph and
@@ -224,10 +225,10 @@ class ExtendedCSA(ImprovedCSA):
             peak = super()._group_peak(members)
             return None if peak is None or peak[1] < gate else peak
         centre = self.positions[members[np.argmax(self.readings[members])]]
-        fitness = np.where(self._eligible_nests(), self.nest_fitness, -np.inf)
-        offset = np.abs(finite_or_zero(self.nest_positions) - centre).max(axis=1)
+        eligible_fitness, nests = self._eligible_fitness()
+        offset = np.abs(nests - centre).max(axis=1)
         near = offset <= self.config.territory_side / 2
-        fitness = np.where(near, fitness, -np.inf)
+        fitness = np.where(near, eligible_fitness, -np.inf)
         k = int(np.argmax(fitness))
         ext = self.config.extensions
         if fitness[k] < gate or self.nest_generation[k] > self.generation - ext.peak_age:
@@ -235,6 +236,14 @@ class ExtendedCSA(ImprovedCSA):
         if ext.peak_sides and int(self.nest_sides[k] | self._closed_sides(k)).bit_count() < ext.peak_sides:
             return None
         return self.nest_positions[k], float(fitness[k])
+
+    def _eligible_fitness(self) -> tuple[FloatArray, FloatArray]:
+        """T0's nest fitness (-inf elsewhere) and the nest positions (NaN as 0), per version."""
+        cached = self._fitness_cache
+        if cached is None or cached[0] != self._version:
+            fitness = np.where(self._eligible_nests(), self.nest_fitness, -np.inf)
+            cached = self._fitness_cache = (self._version, fitness, np.nan_to_num(self.nest_positions))
+        return cached[1], cached[2]
 
     def _closed_sides(self, k: int) -> int:
         """Sectors around nest ``k`` where no robot can sample (outside the area or inside a
@@ -302,7 +311,7 @@ class ExtendedCSA(ImprovedCSA):
         rows = np.arange(len(o))
         reach = self.config.extensions.flight_cap or np.inf
         near = distances(o, free) <= reach + 1e-9
-        to_goal = np.where(near, along[:, self._cell_index(free)], np.inf)
+        to_goal = np.where(near, along[:, self._free_point_cells()], np.inf)
         pick = to_goal.argmin(axis=1)
         best = to_goal[rows, pick]
         progress = np.isfinite(best) & (best < along[rows, self._cell_index(o)] - 1e-9)
@@ -424,6 +433,14 @@ class ExtendedCSA(ImprovedCSA):
                 self.area, self._centres, self.config.territory_side
             )
         return free
+
+    def _free_point_cells(self) -> NDArray[np.intp]:
+        """The coverage cell of each free fallback point."""
+        cache = self._per_geometry()
+        cells = cache.get("free_point_cells")
+        if cells is None:
+            cells = cache["free_point_cells"] = self._cell_index(self._free_fallback())
+        return cells
 
     def _nearest_free(self, points: FloatArray) -> FloatArray | None:
         """For each point, the nearest of the deterministic free points outside every territory."""

@@ -88,9 +88,10 @@ def finite_or_zero(values: FloatArray) -> FloatArray:
 
 def distances(points: FloatArray, others: FloatArray) -> FloatArray:
     """(P, Q) Euclidean distances, bit for bit ``np.linalg.norm(points[:, None] - others[None], axis=-1)``
-    (which is this sum of squares under its Python overhead)."""
-    offset = points[:, None, :] - others[None, :, :]
-    return np.sqrt(np.add.reduce(offset * offset, axis=-1))
+    (the same sum of two squares, without its overhead and its reduction over a length-2 axis)."""
+    dx = points[:, None, 0] - others[None, :, 0]
+    dy = points[:, None, 1] - others[None, :, 1]
+    return np.sqrt(dx * dx + dy * dy)
 
 
 def chebyshev_distance(points: FloatArray, centres: FloatArray) -> FloatArray:
