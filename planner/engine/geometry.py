@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import ClassVar
 
 import numpy as np
@@ -41,12 +42,14 @@ class Rect:
     def area(self) -> float:
         return self.width * self.height
 
-    @property
+    @cached_property
     def lower(self) -> FloatArray:
+        """(x_min, y_min), made once: the engines ask for it every generation (do not write to it)."""
         return np.array([self.x_min, self.y_min])
 
-    @property
+    @cached_property
     def upper(self) -> FloatArray:
+        """(x_max, y_max), made once (do not write to it)."""
         return np.array([self.x_max, self.y_max])
 
     def contains(self, points: FloatArray) -> NDArray[np.bool_]:

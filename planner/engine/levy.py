@@ -6,12 +6,14 @@ falls as |s|^-(1+beta), the symmetric Lévy-stable law of equation (6) with lamb
 
 from __future__ import annotations
 
+from functools import cache
 from math import gamma, pi, sin
 
 import numpy as np
 from numpy.typing import NDArray
 
 
+@cache
 def mantegna_sigma(beta: float) -> float:
     """sigma_u of Mantegna's algorithm; 0.6966 for beta = 1.5."""
     if not 0.0 < beta < 2.0:
