@@ -32,19 +32,39 @@ from planner.engine.uncertain import confirmations, weighted_peak
 
 def free_cell_graph(shape: tuple[int, int], free: NDArray[np.bool_], cell: float) -> csr_matrix:
     """The 8-neighbour graph of the ``free`` cells of a row-major grid, edges weighted by length."""
+    return free_subgraph(grid_graph(shape, cell), free)
+
+
+def grid_graph(shape: tuple[int, int], cell: float) -> csr_matrix:
+    """The 8-neighbour graph of every cell of a row-major grid, each edge stored both ways."""
     rows, cols = shape
-    ok = free.reshape(shape)
-    ys, xs = np.nonzero(ok)
+    ys, xs = np.indices(shape).reshape(2, -1)
     heads, tails, lengths = [], [], []
     for dy, dx in ((0, 1), (1, 0), (1, 1), (1, -1)):
         y2, x2 = ys + dy, xs + dx
         valid = (y2 < rows) & (x2 >= 0) & (x2 < cols)
-        valid[valid] = ok[y2[valid], x2[valid]]
         heads.append(ys[valid] * cols + xs[valid])
         tails.append(y2[valid] * cols + x2[valid])
         lengths.append(np.full(int(valid.sum()), cell * np.hypot(dx, dy)))
     n = rows * cols
-    return csr_matrix((np.concatenate(lengths), (np.concatenate(heads), np.concatenate(tails))), shape=(n, n))
+    h, t, w = np.concatenate(heads), np.concatenate(tails), np.concatenate(lengths)
+    return csr_matrix((np.r_[w, w], (np.r_[h, t], np.r_[t, h])), shape=(n, n))
+
+
+def free_subgraph(graph: csr_matrix, free: NDArray[np.bool_]) -> csr_matrix:
+    """The edges of ``graph`` between ``free`` nodes, built straight from its CSR arrays.
+
+    Shortest path lengths over it are the same numbers whatever order the edges are stored in:
+    with positive lengths each node's is the least of its neighbours' plus the edge, a fixed point
+    that any correct Dijkstra reaches.
+    """
+    ok = np.asarray(free, dtype=bool).reshape(-1)
+    n = graph.shape[0]
+    heads = np.repeat(np.arange(n), np.diff(graph.indptr))
+    keep = ok[heads] & ok[graph.indices]
+    indptr = np.zeros(n + 1, dtype=graph.indptr.dtype)
+    np.cumsum(np.bincount(heads[keep], minlength=n), out=indptr[1:])
+    return csr_matrix((graph.data[keep], graph.indices[keep], indptr), shape=(n, n))
 
 
 def coverage_cell(config: SearchConfig) -> float:
@@ -108,6 +128,8 @@ class ExtendedCSA(ImprovedCSA):
             max(1, int(np.ceil(self.area.height / self._cell))),
             max(1, int(np.ceil(self.area.width / self._cell))),
         )
+        self._grid_graph = grid_graph(self._shape, self._cell)
+        """Every cell's neighbours, both ways (``free_subgraph`` takes the free cells' from it)."""
         self.visited = np.zeros(self._shape, dtype=bool)
         """Coverage cells (side b/2) in which some reading has been taken."""
         iy, ix = np.indices(self._shape)
@@ -233,7 +255,7 @@ class ExtendedCSA(ImprovedCSA):
         ext = self.config.extensions
         if fitness[k] < gate or self.nest_generation[k] > self.generation - ext.peak_age:
             return None
-        if ext.peak_sides and int(self.nest_sides[k] | self._closed_sides(k)).bit_count() < ext.peak_sides:
+        if ext.peak_sides and self._open_sides(k) < ext.peak_sides:
             return None
         return self.nest_positions[k], float(fitness[k])
 
@@ -244,6 +266,14 @@ class ExtendedCSA(ImprovedCSA):
             fitness = np.where(self._eligible_nests(), self.nest_fitness, -np.inf)
             cached = self._fitness_cache = (self._version, fitness, np.nan_to_num(self.nest_positions))
         return cached[1], cached[2]
+
+    def _open_sides(self, k: int) -> int:
+        """Sectors around nest ``k`` sampled lower or closed (``_closed_sides``, asked only when needed)."""
+        sampled = int(self.nest_sides[k])
+        sides = self.config.extensions.peak_sides
+        if sampled.bit_count() >= sides:
+            return sampled.bit_count()
+        return (sampled | self._closed_sides(k)).bit_count()
 
     def _closed_sides(self, k: int) -> int:
         """Sectors around nest ``k`` where no robot can sample (outside the area or inside a
@@ -342,11 +372,11 @@ class ExtendedCSA(ImprovedCSA):
         cache = self._per_geometry()
         graph = cache.get("graph")
         if graph is None:
-            graph = cache["graph"] = free_cell_graph(self._shape, self._free_cells(), self._cell)
+            graph = cache["graph"] = free_subgraph(self._grid_graph, self._free_cells())
         rows: dict[int, FloatArray] = cache.setdefault("paths", {})
         missing = sorted({int(c) for c in cells} - rows.keys())
         if missing:  # each source's lengths are its own: computing them apart changes no value
-            found = np.atleast_2d(dijkstra(graph, directed=False, indices=missing))
+            found = np.atleast_2d(dijkstra(graph, directed=True, indices=missing))
             rows.update(zip(missing, found, strict=True))
         return np.array([rows[int(c)] for c in cells]).reshape(len(cells), -1)
 
