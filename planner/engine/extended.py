@@ -431,9 +431,8 @@ class ExtendedCSA(ImprovedCSA):
         if len(open_cells) == 0:
             return fallback
         cost = distances(origins, open_cells)
-        if not np.isfinite(cost).all():
-            cost = np.nan_to_num(cost, nan=np.inf)
-        cost = np.minimum(cost, 1e12)  # absurd reported positions stay feasible
+        if not (cost <= 1e12).all():  # absurd reported positions stay feasible
+            cost = np.minimum(np.nan_to_num(cost, nan=np.inf), 1e12)
         rows, cols = linear_sum_assignment(cost)
         out = open_cells[cost.argmin(axis=1)]
         out[rows] = open_cells[cols]
