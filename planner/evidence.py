@@ -155,6 +155,5 @@ class SearchEvidence:
     def _cells(self, points: FloatArray) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
         rows, cols = self.shape
         scaled = np.floor((points - self.area.lower) / self.cell)
-        ix = np.clip(scaled[:, 0], 0, cols - 1).astype(np.intp)
-        iy = np.clip(scaled[:, 1], 0, rows - 1).astype(np.intp)
-        return iy, ix
+        cell = np.minimum(np.maximum(scaled, 0.0), (cols - 1, rows - 1)).astype(np.intp)
+        return cell[:, 1], cell[:, 0]

@@ -362,9 +362,8 @@ class ExtendedCSA(ImprovedCSA):
         """Flat index (row-major over ``visited``) of the coverage cell of each point."""
         rows, cols = self._shape
         scaled = np.floor((finite_or_zero(points) - self._lower) / self._cell)
-        ix = np.clip(scaled[:, 0], 0, cols - 1).astype(np.intp)
-        iy = np.clip(scaled[:, 1], 0, rows - 1).astype(np.intp)
-        return iy * cols + ix
+        cell = np.minimum(np.maximum(scaled, 0.0), (cols - 1, rows - 1)).astype(np.intp)
+        return cell[:, 1] * cols + cell[:, 0]
 
     def _free_path_lengths(self, cells: NDArray[np.intp]) -> FloatArray:
         """Shortest 8-neighbour path lengths (metres) from each of ``cells`` to every coverage cell
