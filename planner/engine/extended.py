@@ -203,8 +203,9 @@ class ExtendedCSA(ImprovedCSA):
         sides = self.config.extensions.peak_sides
         if sides:
             half = self.config.territory_side / 2
-            self.nest_sides |= sides_sampled(
-                self.nest_positions, self.nest_fitness, points, values, half, sides
+            todo = np.flatnonzero(self.nest_sides != (1 << sides) - 1)  # a full mask cannot gain a side
+            self.nest_sides[todo] |= sides_sampled(
+                self.nest_positions[todo], self.nest_fitness[todo], points, values, half, sides
             )
 
     @property
