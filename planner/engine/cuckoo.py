@@ -96,10 +96,13 @@ class ClassicalCSA:
             targets = self.start.uniform(self.rng, len(idx))
         else:
             placed = np.isfinite(self.positions[idx]).all(axis=1)
-            targets = np.empty((len(idx), 2))
-            targets[placed] = self._propose(idx[placed])
-            # never told where they are (lost before their first report, then heard again): deployed
-            targets[~placed] = self.start.uniform(self.rng, int((~placed).sum()))
+            if placed.all():  # as below, without the empty draw (a draw of none leaves the stream)
+                targets = self._propose(idx)
+            else:
+                targets = np.empty((len(idx), 2))
+                targets[placed] = self._propose(idx[placed])
+                # never told where they are (lost before their first report, then heard again): deployed
+                targets[~placed] = self.start.uniform(self.rng, int((~placed).sum()))
             targets = self._constrain(targets)
         ids = self.active_ids
         self._asked, self._asked_index = ids, idx
@@ -178,8 +181,9 @@ class ClassicalCSA:
                 raise ValueError(f"robots {sorted(unknown)} were not asked to fly")
             idx = np.array([self._index[int(r)] for r in robot_ids], dtype=np.intp)
         valid = np.isfinite(values) & np.isfinite(pos).all(axis=1)
-        self.rejected_readings += int((~valid).sum())
-        idx, pos, values = idx[valid], pos[valid], values[valid]
+        if not valid.all():
+            self.rejected_readings += int((~valid).sum())
+            idx, pos, values = idx[valid], pos[valid], values[valid]
         self.positions[idx] = pos
         self.readings[idx] = values
         self.samples += len(idx)

@@ -14,6 +14,7 @@ exactly ``improved-paper``.
 
 from __future__ import annotations
 
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -35,8 +36,10 @@ def free_cell_graph(shape: tuple[int, int], free: NDArray[np.bool_], cell: float
     return free_subgraph(grid_graph(shape, cell), free)
 
 
+@lru_cache(maxsize=16)
 def grid_graph(shape: tuple[int, int], cell: float) -> csr_matrix:
-    """The 8-neighbour graph of every cell of a row-major grid, each edge stored both ways."""
+    """The 8-neighbour graph of every cell of a row-major grid, each edge stored both ways
+    (made once per grid and shared: do not write to it)."""
     rows, cols = shape
     ys, xs = np.indices(shape).reshape(2, -1)
     heads, tails, lengths = [], [], []
