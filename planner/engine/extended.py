@@ -231,10 +231,24 @@ class ExtendedCSA(ImprovedCSA):
 
     def _declare(self) -> None:
         self._seen: list[tuple[FloatArray, int]] = []
+        if self._no_peak_can_declare():
+            return
         super()._declare()
         if self.config.extensions.position_error_m > 0:
             self.peak_estimates = np.array([p for p, _ in self._seen], dtype=float).reshape(-1, 2)
             self.peak_runs = np.array([n for _, n in self._seen], dtype=np.int64)
+
+    def _no_peak_can_declare(self) -> bool:
+        """Whether no nest could pass ``_best_of_group``'s gate and age tests, so the declaration
+        step would declare nothing (and, without GPS error, change nothing): the groups are not
+        looked for at all."""
+        ext = self.config.extensions
+        if not ext.peak_declaration or ext.position_error_m > 0:
+            return False
+        gate = ext.declare_gate * self.config.gas_threshold
+        fitness, _ = self._eligible_fitness()
+        ready = (fitness >= gate) & (self.nest_generation <= self.generation - ext.peak_age)
+        return not ready.any()
 
     def _settled(self, point: FloatArray) -> bool:
         """With GPS error also: a peak estimate has been here for ``confirm_generations`` steps in a row."""
