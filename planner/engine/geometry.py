@@ -94,7 +94,10 @@ def distances(points: FloatArray, others: FloatArray) -> FloatArray:
     (the same sum of two squares, without its overhead and its reduction over a length-2 axis)."""
     dx = points[:, None, 0] - others[None, :, 0]
     dy = points[:, None, 1] - others[None, :, 1]
-    return np.sqrt(dx * dx + dy * dy)
+    dx *= dx
+    dy *= dy
+    dx += dy
+    return np.sqrt(dx, out=dx)
 
 
 def chebyshev_distance(points: FloatArray, centres: FloatArray) -> FloatArray:
