@@ -14,6 +14,7 @@ exactly ``improved-paper``.
 
 from __future__ import annotations
 
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -23,7 +24,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from planner.engine.config import SearchConfig
-from planner.engine.geometry import FloatArray
+from planner.engine.geometry import FloatArray, distances, finite_or_zero
 from planner.engine.improved import ImprovedCSA
 from planner.engine.levy import cap_length, levy_steps
 from planner.engine.territory import AreaExhausted, Territory, free_fallback_points, merge_near
@@ -32,19 +33,41 @@ from planner.engine.uncertain import confirmations, weighted_peak
 
 def free_cell_graph(shape: tuple[int, int], free: NDArray[np.bool_], cell: float) -> csr_matrix:
     """The 8-neighbour graph of the ``free`` cells of a row-major grid, edges weighted by length."""
+    return free_subgraph(grid_graph(shape, cell), free)
+
+
+@lru_cache(maxsize=16)
+def grid_graph(shape: tuple[int, int], cell: float) -> csr_matrix:
+    """The 8-neighbour graph of every cell of a row-major grid, each edge stored both ways
+    (made once per grid and shared: do not write to it)."""
     rows, cols = shape
-    ok = free.reshape(shape)
-    ys, xs = np.nonzero(ok)
+    ys, xs = np.indices(shape).reshape(2, -1)
     heads, tails, lengths = [], [], []
     for dy, dx in ((0, 1), (1, 0), (1, 1), (1, -1)):
         y2, x2 = ys + dy, xs + dx
         valid = (y2 < rows) & (x2 >= 0) & (x2 < cols)
-        valid[valid] = ok[y2[valid], x2[valid]]
         heads.append(ys[valid] * cols + xs[valid])
         tails.append(y2[valid] * cols + x2[valid])
         lengths.append(np.full(int(valid.sum()), cell * np.hypot(dx, dy)))
     n = rows * cols
-    return csr_matrix((np.concatenate(lengths), (np.concatenate(heads), np.concatenate(tails))), shape=(n, n))
+    h, t, w = np.concatenate(heads), np.concatenate(tails), np.concatenate(lengths)
+    return csr_matrix((np.r_[w, w], (np.r_[h, t], np.r_[t, h])), shape=(n, n))
+
+
+def free_subgraph(graph: csr_matrix, free: NDArray[np.bool_]) -> csr_matrix:
+    """The edges of ``graph`` between ``free`` nodes, built straight from its CSR arrays.
+
+    Shortest path lengths over it are the same numbers whatever order the edges are stored in:
+    with positive lengths each node's is the least of its neighbours' plus the edge, a fixed point
+    that any correct Dijkstra reaches.
+    """
+    ok = np.asarray(free, dtype=bool).reshape(-1)
+    n = graph.shape[0]
+    heads = np.repeat(np.arange(n), np.diff(graph.indptr))
+    keep = ok[heads] & ok[graph.indices]
+    indptr = np.zeros(n + 1, dtype=graph.indptr.dtype)
+    np.cumsum(np.bincount(heads[keep], minlength=n), out=indptr[1:])
+    return csr_matrix((graph.data[keep], graph.indices[keep], indptr), shape=(n, n))
 
 
 def coverage_cell(config: SearchConfig) -> float:
@@ -103,10 +126,13 @@ class ExtendedCSA(ImprovedCSA):
         ext = self.config.extensions
         self._extended = bool(ext.flight_cap or ext.local_best or ext.coverage)
         self._cell = coverage_cell(self.config)
+        self._lower = self.area.lower
         self._shape = (
             max(1, int(np.ceil(self.area.height / self._cell))),
             max(1, int(np.ceil(self.area.width / self._cell))),
         )
+        self._grid_graph = grid_graph(self._shape, self._cell)
+        """Every cell's neighbours, both ways (``free_subgraph`` takes the free cells' from it)."""
         self.visited = np.zeros(self._shape, dtype=bool)
         """Coverage cells (side b/2) in which some reading has been taken."""
         iy, ix = np.indices(self._shape)
@@ -123,10 +149,11 @@ class ExtendedCSA(ImprovedCSA):
         self.radius = ext.local_radius or neighbourhood_radius(
             self.config.n_hat, len(self.robot_ids), self.area.area
         )
-        self._free_points: tuple[bytes, FloatArray] | None = None
-        self._free_graph: tuple[bytes, csr_matrix] | None = None
-        """The free coverage cells' neighbour graph for the current territory squares (a cache)."""
-        """The free fallback points of the current territory squares, keyed by their centres (a cache)."""
+        self._fitness_cache: tuple[int, FloatArray, FloatArray] | None = None
+        self._geometry_key: bytes | None = None
+        self._geometry_cache: dict[str, Any] = {}
+        """What depends only on the territory squares (free points, free cells, their graph and
+        path lengths), for the squares whose centres are ``_geometry_key`` (``_per_geometry``)."""
         self.peak_estimates = np.empty((0, 2))
         """The groups' peak estimates of the last declaration step (GPS-aware declaration only)."""
         self.peak_runs = np.empty(0, dtype=np.int64)
@@ -179,8 +206,9 @@ class ExtendedCSA(ImprovedCSA):
         sides = self.config.extensions.peak_sides
         if sides:
             half = self.config.territory_side / 2
-            self.nest_sides |= sides_sampled(
-                self.nest_positions, self.nest_fitness, points, values, half, sides
+            todo = np.flatnonzero(self.nest_sides != (1 << sides) - 1)  # a full mask cannot gain a side
+            self.nest_sides[todo] |= sides_sampled(
+                self.nest_positions[todo], self.nest_fitness[todo], points, values, half, sides
             )
 
     @property
@@ -203,10 +231,24 @@ class ExtendedCSA(ImprovedCSA):
 
     def _declare(self) -> None:
         self._seen: list[tuple[FloatArray, int]] = []
+        if self._no_peak_can_declare():
+            return
         super()._declare()
         if self.config.extensions.position_error_m > 0:
             self.peak_estimates = np.array([p for p, _ in self._seen], dtype=float).reshape(-1, 2)
             self.peak_runs = np.array([n for _, n in self._seen], dtype=np.int64)
+
+    def _no_peak_can_declare(self) -> bool:
+        """Whether no nest could pass ``_best_of_group``'s gate and age tests, so the declaration
+        step would declare nothing (and, without GPS error, change nothing): the groups are not
+        looked for at all."""
+        ext = self.config.extensions
+        if not ext.peak_declaration or ext.position_error_m > 0:
+            return False
+        gate = ext.declare_gate * self.config.gas_threshold
+        fitness, _ = self._eligible_fitness()
+        ready = (fitness >= gate) & (self.nest_generation <= self.generation - ext.peak_age)
+        return not ready.any()
 
     def _settled(self, point: FloatArray) -> bool:
         """With GPS error also: a peak estimate has been here for ``confirm_generations`` steps in a row."""
@@ -223,17 +265,33 @@ class ExtendedCSA(ImprovedCSA):
             peak = super()._group_peak(members)
             return None if peak is None or peak[1] < gate else peak
         centre = self.positions[members[np.argmax(self.readings[members])]]
-        fitness = np.where(self._eligible_nests(), self.nest_fitness, -np.inf)
-        offset = np.abs(np.nan_to_num(self.nest_positions) - centre).max(axis=1)
+        eligible_fitness, nests = self._eligible_fitness()
+        offset = np.abs(nests - centre).max(axis=1)
         near = offset <= self.config.territory_side / 2
-        fitness = np.where(near, fitness, -np.inf)
+        fitness = np.where(near, eligible_fitness, -np.inf)
         k = int(np.argmax(fitness))
         ext = self.config.extensions
         if fitness[k] < gate or self.nest_generation[k] > self.generation - ext.peak_age:
             return None
-        if ext.peak_sides and int(self.nest_sides[k] | self._closed_sides(k)).bit_count() < ext.peak_sides:
+        if ext.peak_sides and self._open_sides(k) < ext.peak_sides:
             return None
         return self.nest_positions[k], float(fitness[k])
+
+    def _eligible_fitness(self) -> tuple[FloatArray, FloatArray]:
+        """T0's nest fitness (-inf elsewhere) and the nest positions (NaN as 0), per version."""
+        cached = self._fitness_cache
+        if cached is None or cached[0] != self._version:
+            fitness = np.where(self._eligible_nests(), self.nest_fitness, -np.inf)
+            cached = self._fitness_cache = (self._version, fitness, np.nan_to_num(self.nest_positions))
+        return cached[1], cached[2]
+
+    def _open_sides(self, k: int) -> int:
+        """Sectors around nest ``k`` sampled lower or closed (``_closed_sides``, asked only when needed)."""
+        sampled = int(self.nest_sides[k])
+        sides = self.config.extensions.peak_sides
+        if sampled.bit_count() >= sides:
+            return sampled.bit_count()
+        return (sampled | self._closed_sides(k)).bit_count()
 
     def _closed_sides(self, k: int) -> int:
         """Sectors around nest ``k`` where no robot can sample (outside the area or inside a
@@ -300,8 +358,8 @@ class ExtendedCSA(ImprovedCSA):
         along = self._free_path_lengths(self._cell_index(g))  # (k, cells) from each goal's cell
         rows = np.arange(len(o))
         reach = self.config.extensions.flight_cap or np.inf
-        near = np.linalg.norm(free[None, :, :] - o[:, None, :], axis=-1) <= reach + 1e-9
-        to_goal = np.where(near, along[:, self._cell_index(free)], np.inf)
+        near = distances(o, free) <= reach + 1e-9
+        to_goal = np.where(near, along[:, self._free_point_cells()], np.inf)
         pick = to_goal.argmin(axis=1)
         best = to_goal[rows, pick]
         progress = np.isfinite(best) & (best < along[rows, self._cell_index(o)] - 1e-9)
@@ -311,24 +369,41 @@ class ExtendedCSA(ImprovedCSA):
         out[moved] = free[pick[progress]]
         return out
 
+    def _per_geometry(self) -> dict[str, Any]:
+        """The cache of values derived from the current territory squares alone."""
+        key = self._centres.tobytes()
+        if self._geometry_key != key:
+            self._geometry_key, self._geometry_cache = key, {}
+        return self._geometry_cache
+
     def _cell_index(self, points: FloatArray) -> NDArray[np.intp]:
         """Flat index (row-major over ``visited``) of the coverage cell of each point."""
         rows, cols = self._shape
-        scaled = np.floor((np.nan_to_num(points) - self.area.lower) / self._cell)
-        ix = np.clip(scaled[:, 0], 0, cols - 1).astype(np.intp)
-        iy = np.clip(scaled[:, 1], 0, rows - 1).astype(np.intp)
-        return iy * cols + ix
+        scaled = np.floor((finite_or_zero(points) - self._lower) / self._cell)
+        cell = np.minimum(np.maximum(scaled, 0.0), (cols - 1, rows - 1)).astype(np.intp)
+        return cell[:, 1] * cols + cell[:, 0]
 
     def _free_path_lengths(self, cells: NDArray[np.intp]) -> FloatArray:
         """Shortest 8-neighbour path lengths (metres) from each of ``cells`` to every coverage cell
         through cells whose centres lie outside every territory (inf where none leads)."""
-        key = self._centres.tobytes()
-        if self._free_graph is None or self._free_graph[0] != key:
-            self._free_graph = (
-                key,
-                free_cell_graph(self._shape, ~self.in_territory(self._cell_centres), self._cell),
-            )
-        return np.atleast_2d(dijkstra(self._free_graph[1], directed=False, indices=cells))
+        cache = self._per_geometry()
+        graph = cache.get("graph")
+        if graph is None:
+            graph = cache["graph"] = free_subgraph(self._grid_graph, self._free_cells())
+        rows: dict[int, FloatArray] = cache.setdefault("paths", {})
+        missing = sorted({int(c) for c in cells} - rows.keys())
+        if missing:  # each source's lengths are its own: computing them apart changes no value
+            found = np.atleast_2d(dijkstra(graph, directed=True, indices=missing))
+            rows.update(zip(missing, found, strict=True))
+        return np.array([rows[int(c)] for c in cells]).reshape(len(cells), -1)
+
+    def _free_cells(self) -> NDArray[np.bool_]:
+        """Which coverage cells have their centre outside every territory (flat, row-major)."""
+        cache = self._per_geometry()
+        free = cache.get("free_cells")
+        if free is None:
+            free = cache["free_cells"] = ~self.in_territory(self._cell_centres)
+        return free
 
     def _give_up_blocked_cells(self, origins: FloatArray, goals: FloatArray, capped: FloatArray) -> None:
         """Mark as sampled the goal cells a robot cannot get nearer to: its capped flight ends in a
@@ -354,7 +429,7 @@ class ExtendedCSA(ImprovedCSA):
             return np.full(len(idx), -1, dtype=np.intp)
         if not self.config.extensions.local_best:
             return np.full(len(idx), gas[np.argmax(fitness[gas])], dtype=np.intp)
-        d = np.linalg.norm(self.positions[idx, None, :] - self.nest_positions[None, gas, :], axis=-1)
+        d = distances(self.positions[idx], self.nest_positions[gas])
         score = np.where(d <= self.radius, fitness[gas][None, :], -np.inf)
         pick = score.argmax(axis=1)
         return np.where(np.isfinite(score[np.arange(len(idx)), pick]), gas[pick], -1)
@@ -364,16 +439,17 @@ class ExtendedCSA(ImprovedCSA):
 
         Asynchronous: the cells other robots are already flying to are taken (the assignment that
         keeps a synchronous generation's robots apart)."""
-        unsampled = ~self.visited.ravel()
-        if self.pending.any():
-            unsampled[self._cell_index(self.pending_targets[self.pending])] = False
-        open_cells = self._cell_centres[unsampled]
-        if len(self._centres):
-            open_cells = open_cells[~self.in_territory(open_cells)]
-        if len(open_cells) == 0 or len(origins) == 0:
+        if len(origins) == 0:
             return fallback
-        cost = np.linalg.norm(origins[:, None, :] - open_cells[None, :, :], axis=-1)
-        cost = np.minimum(np.nan_to_num(cost, nan=np.inf), 1e12)  # absurd reported positions stay feasible
+        open_ = ~self.visited.ravel() & self._free_cells()
+        if self.pending.any():
+            open_[self._cell_index(self.pending_targets[self.pending])] = False
+        open_cells = self._cell_centres[open_]
+        if len(open_cells) == 0:
+            return fallback
+        cost = distances(origins, open_cells)
+        if not (cost <= 1e12).all():  # absurd reported positions stay feasible
+            cost = np.minimum(np.nan_to_num(cost, nan=np.inf), 1e12)
         rows, cols = linear_sum_assignment(cost)
         out = open_cells[cost.argmin(axis=1)]
         out[rows] = open_cells[cols]
@@ -396,18 +472,28 @@ class ExtendedCSA(ImprovedCSA):
 
     def _free_fallback(self) -> FloatArray:
         """The deterministic free points outside every territory (cached per territory geometry)."""
-        key = self._centres.tobytes()
-        if self._free_points is None or self._free_points[0] != key:
-            side = self.config.territory_side
-            self._free_points = (key, free_fallback_points(self.area, self._centres, side))
-        return self._free_points[1]
+        cache = self._per_geometry()
+        free = cache.get("free_points")
+        if free is None:
+            free = cache["free_points"] = free_fallback_points(
+                self.area, self._centres, self.config.territory_side
+            )
+        return free
+
+    def _free_point_cells(self) -> NDArray[np.intp]:
+        """The coverage cell of each free fallback point."""
+        cache = self._per_geometry()
+        cells = cache.get("free_point_cells")
+        if cells is None:
+            cells = cache["free_point_cells"] = self._cell_index(self._free_fallback())
+        return cells
 
     def _nearest_free(self, points: FloatArray) -> FloatArray | None:
         """For each point, the nearest of the deterministic free points outside every territory."""
         free = self._free_fallback()
         if len(free) == 0:
             return None
-        return free[np.linalg.norm(points[:, None, :] - free[None, :, :], axis=-1).argmin(axis=1)]
+        return free[distances(points, free).argmin(axis=1)]
 
     # -- serialisation -------------------------------------------------------------------------
 

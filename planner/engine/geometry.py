@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from typing import ClassVar
 
 import numpy as np
@@ -41,12 +42,14 @@ class Rect:
     def area(self) -> float:
         return self.width * self.height
 
-    @property
+    @cached_property
     def lower(self) -> FloatArray:
+        """(x_min, y_min), made once: the engines ask for it every generation (do not write to it)."""
         return np.array([self.x_min, self.y_min])
 
-    @property
+    @cached_property
     def upper(self) -> FloatArray:
+        """(x_max, y_max), made once (do not write to it)."""
         return np.array([self.x_max, self.y_max])
 
     def contains(self, points: FloatArray) -> NDArray[np.bool_]:
@@ -78,6 +81,23 @@ class Rect:
         ny = max(2, int(np.ceil(self.height / spacing)) + 1)
         gx, gy = np.meshgrid(np.linspace(self.x_min, self.x_max, nx), np.linspace(self.y_min, self.y_max, ny))
         return np.column_stack([gx.ravel(), gy.ravel()])
+
+
+def finite_or_zero(values: FloatArray) -> FloatArray:
+    """``np.nan_to_num(values)`` without its cost when every value is finite (then ``values``
+    itself: do not write to the result)."""
+    return values if np.isfinite(values).all() else np.nan_to_num(values)
+
+
+def distances(points: FloatArray, others: FloatArray) -> FloatArray:
+    """(P, Q) Euclidean distances, bit for bit ``np.linalg.norm(points[:, None] - others[None], axis=-1)``
+    (the same sum of two squares, without its overhead and its reduction over a length-2 axis)."""
+    dx = points[:, None, 0] - others[None, :, 0]
+    dy = points[:, None, 1] - others[None, :, 1]
+    dx *= dx
+    dy *= dy
+    dx += dy
+    return np.sqrt(dx, out=dx)
 
 
 def chebyshev_distance(points: FloatArray, centres: FloatArray) -> FloatArray:
