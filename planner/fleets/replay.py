@@ -7,6 +7,7 @@ first checks that the engine asked for what it asked for in the log, bit for bit
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -46,13 +47,16 @@ class LogExhausted(Exception):
 
 def path_samples(path: dict) -> PathSamples:
     """The logged readings along the flights, as the flying fleet reported them."""
-    positions = np.array(path["positions"], dtype=float).reshape(-1, 2)
-    return PathSamples(tuple(int(i) for i in path["robot_ids"]), positions, np.array(path["readings"], float))
+    xy = path["positions"]
+    positions = np.fromiter(itertools.chain.from_iterable(xy), dtype=float, count=2 * len(xy)).reshape(-1, 2)
+    readings = np.fromiter(path["readings"], dtype=float, count=len(path["readings"]))
+    return PathSamples(tuple(map(int, path["robot_ids"])), positions, readings)
 
 
 class ReplayFleet:
     def __init__(self, generations: Sequence[GenerationRecord]) -> None:
-        self.generations = list(generations)
+        self.generations = generations
+        """Read one at a time, in order: a ``GenerationLog`` decodes each from the file only then."""
         self.flown = 0
 
     def fly_to(self, targets: Targets) -> FlightReport:

@@ -15,18 +15,18 @@ import json
 import struct
 import zlib
 from collections import Counter
-from collections.abc import Generator, Iterator
+from collections.abc import Generator, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import lz4.frame
 import zstandard
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import EndOfFile, RecordLengthLimitExceeded
 from mcap.reader import make_reader
 from mcap.records import (
     Attachment,
+    AttachmentIndex,
     Channel,
     Chunk,
     DataEnd,
@@ -36,11 +36,14 @@ from mcap.records import (
     Message,
     MessageIndex,
     Metadata,
+    MetadataIndex,
     Schema,
 )
 from mcap.stream_reader import CRCValidationError, StreamReader
 
 from planner.log import records as r
+from planner.log.generations import GenerationLog, loads
+from planner.log.index import chunk_bytes, read_index
 from planner.log.writer import LogError
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -165,7 +168,7 @@ def _next_good_chunk(f: Any, at: int, size: int) -> int | None:
                 length = struct.unpack("<Q", head)[0]
                 chunk = Chunk.read(ReadDataStream(io.BytesIO(rest[i + 9 : i + 9 + length])))
                 if chunk.uncompressed_crc:  # without a CRC a match could be chance
-                    _chunk_bytes(chunk)
+                    chunk_bytes(chunk)
                     return at + i
             except Exception:  # not a chunk after all: keep looking
                 pass
@@ -237,7 +240,7 @@ class ChannelCount:
 
 @dataclass(frozen=True)
 class LogContents:
-    """What replay needs from a log, read in one pass."""
+    """What replay needs from a log: its records, and where its generation records are."""
 
     path: Path
     library: str
@@ -245,7 +248,8 @@ class LogContents:
     run: r.RunInfo | None
     parameters: dict[str, str]
     channels: tuple[ChannelCount, ...]
-    generations: tuple[r.GenerationRecord, ...]
+    generations: Sequence[r.GenerationRecord]
+    """A ``GenerationLog`` (decoded from the file when used) from the indexes, a tuple otherwise."""
     events: tuple[str, ...]
     result: dict[str, Any] | None
     start_ns: int | None
@@ -306,7 +310,7 @@ def read_log(path: str | Path, keep_frames: bool = False) -> LogContents:
             topic = channel.topic
             try:
                 if topic == r.GENERATION_TOPIC:
-                    generations.append(r.GenerationRecord.from_json(json.loads(record.data)))
+                    generations.append(r.GenerationRecord.from_json(loads(record.data)))
                 elif topic == r.EVENT_TOPIC:
                     events.append(json.loads(record.data)["text"])
                 elif topic == r.RESULT_TOPIC:
@@ -363,76 +367,77 @@ def read_log(path: str | Path, keep_frames: bool = False) -> LogContents:
 
 
 def _read_indexed(path: Path) -> LogContents | None:
-    """The fast path for a complete log; None when it has no usable summary (read it linearly then)."""
+    """The fast path for a complete log; None when it has no usable summary (read it linearly then).
+
+    Every byte is still checked (the data section's CRC, the summary's CRC as it is streamed, each
+    chunk's own CRC when it is decompressed), but only the chunks holding the planner's own topics are
+    decompressed and only their messages decoded; the MAVLink frames are counted from the statistics.
+    """
     try:
         with path.open("rb") as f:
-            reader = make_reader(f)
-            summary = reader.get_summary()
-            if summary is None or summary.statistics is None or not summary.chunk_indexes:
-                return None
             size = path.stat().st_size
-            f.seek(size - len(MAGIC) - _FOOTER_BYTES)
+            footer_start = size - len(MAGIC) - _FOOTER_BYTES
+            if footer_start < len(MAGIC):
+                return None
+            f.seek(footer_start)
             tail = f.read(_FOOTER_BYTES + len(MAGIC))
             if tail[_FOOTER_BYTES:] != MAGIC:
                 return None
-            opcode, _, start, summary_offsets, crc = struct.unpack("<BQQQI", tail[:_FOOTER_BYTES])
-            if opcode != 0x02 or not _summary_crc_ok(
-                f, Footer(start, summary_offsets, crc), size - len(MAGIC)
-            ):
+            opcode, _, start, _, crc = struct.unpack("<BQQQI", tail[:_FOOTER_BYTES])
+            if opcode != 0x02 or not len(MAGIC) <= start <= footer_start:
                 return None
             whole = _data_crc_ok(f, start)
             if whole is False:
                 return None
-            library = reader.get_header().library
-            attachments = {a.name: a.data for a in reader.iter_attachments()}
-            metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-            wanted = {cid: c.topic for cid, c in summary.channels.items() if c.topic in PLANNER_TOPICS}
+            index = read_index(f, start, footer_start, crc, PLANNER_TOPICS, all_chunks=whole is None)
+            stats = index.statistics
+            if stats is None or not index.chunk_count:
+                return None
+            f.seek(0)
+            library = make_reader(f).get_header().library
+            attachments = {a.name: a.data for a in _records_at(f, index.attachments, size)}
+            metadata = {m.name: dict(m.metadata) for m in _records_at(f, index.metadata, size)}
+            wanted = {cid: c.topic for cid, c in index.channels.items() if c.topic in PLANNER_TOPICS}
+            places: list[tuple[int, int]] = []  # generation records: decoded when used (GenerationLog)
             found: list[tuple[int, int, str, bytes]] = []
-            for chunk_index in summary.chunk_indexes:
-                offsets = [
-                    chunk_index.message_index_offsets[c]
-                    for c in wanted
-                    if c in chunk_index.message_index_offsets
-                ]
-                if not offsets and whole:
-                    continue
-                f.seek(chunk_index.chunk_start_offset + 1 + 8)
-                data = _chunk_bytes(Chunk.read(ReadDataStream(f)))  # checks the chunk's CRC
-                if not offsets:
-                    continue
-                for offset in offsets:
+            for chunk in index.chunks:
+                data = None
+                if whole is None or any(wanted[c] != r.GENERATION_TOPIC for c, _ in chunk.message_indexes):
+                    f.seek(chunk.start + 1 + 8)
+                    data = chunk_bytes(Chunk.read(ReadDataStream(f)))  # checks the chunk's CRC
+                for cid, offset in chunk.message_indexes:
                     f.seek(offset)
                     head = ReadDataStream(f)
                     head.read1(), head.read8()
                     for _, at in MessageIndex.read(head).records:
+                        if wanted[cid] == r.GENERATION_TOPIC:
+                            places.append((chunk.start, at))
+                            continue
+                        assert data is not None
                         length = struct.unpack_from("<Q", data, at + 1)[0]
                         message = Message.read(
                             ReadDataStream(io.BytesIO(data[at + 9 : at + 9 + length])), length
                         )
-                        found.append(
-                            (chunk_index.chunk_start_offset, at, wanted[message.channel_id], message.data)
-                        )
+                        found.append((chunk.start, at, wanted[message.channel_id], message.data))
         found.sort()
-        generations, events, result = [], [], None
+        places.sort()
+        events, result = [], None
         for _, _, topic, payload in found:
-            if topic == r.GENERATION_TOPIC:
-                generations.append(r.GenerationRecord.from_json(json.loads(payload)))
-            elif topic == r.EVENT_TOPIC:
+            if topic == r.EVENT_TOPIC:
                 events.append(json.loads(payload)["text"])
             else:
                 result = json.loads(payload)
     except Exception:  # any damage the summary does not show: the linear reader says what it is
         return None
-    stats = summary.statistics
     channels = tuple(
         ChannelCount(
             c.topic,
             c.message_encoding,
-            summary.schemas[c.schema_id].name if c.schema_id in summary.schemas else "",
+            index.schemas[c.schema_id].name if c.schema_id in index.schemas else "",
             stats.channel_message_counts.get(cid, 0),
             -1,
         )
-        for cid, c in sorted(summary.channels.items())
+        for cid, c in sorted(index.channels.items())
     )
     mission = attachments.get(r.MISSION_ATTACHMENT)
     run = None
@@ -448,7 +453,7 @@ def _read_indexed(path: Path) -> LogContents | None:
         run=run,
         parameters=metadata.get(r.PARAMETERS_METADATA, {}),
         channels=channels,
-        generations=tuple(generations),
+        generations=GenerationLog(path, [c for c, _ in places], [at for _, at in places]),
         events=tuple(events),
         result=result,
         start_ns=stats.message_start_time if stats.message_count else None,
@@ -460,18 +465,11 @@ def _read_indexed(path: Path) -> LogContents | None:
     )
 
 
-def _chunk_bytes(chunk: Chunk) -> bytes:
-    if chunk.compression == "zstd":
-        data = zstandard.decompress(chunk.data, chunk.uncompressed_size)
-    elif chunk.compression == "lz4":
-        data = lz4.frame.decompress(chunk.data)
-    elif chunk.compression:
-        raise LogError(f"unsupported chunk compression {chunk.compression!r}")
-    else:
-        data = chunk.data
-    if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
-        raise LogError("chunk CRC mismatch")
-    return data
+def _records_at(f: Any, indexes: list[AttachmentIndex] | list[MetadataIndex], size: int) -> Iterator[Any]:
+    """The records an attachment or metadata index points at, CRCs checked by the library."""
+    for index in indexes:
+        f.seek(index.offset)
+        yield next(StreamReader(f, skip_magic=True, validate_crcs=True, record_size_limit=size).records)
 
 
 @dataclass(frozen=True)
