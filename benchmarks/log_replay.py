@@ -43,8 +43,8 @@ imported = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
 wall, cpu = time.perf_counter(), time.process_time()
 log = read_log(sys.argv[1])
 read_s = time.perf_counter() - wall
-summary(log)
 check = verify(log)
+summary(log)
 print(json.dumps({
     "wall_s": time.perf_counter() - wall,
     "cpu_s": time.process_time() - cpu,

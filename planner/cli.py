@@ -779,9 +779,9 @@ def _replay_contents(args: argparse.Namespace, log: LogContents) -> int:
     from planner.log.replay import summary, verify
     from planner.log.show import print_log_summary
 
+    check = verify(log) if args.verify else None  # first: its pass over the generations serves the summary
     data = summary(log)
-    if args.verify:
-        check = verify(log)
+    if check is not None:
         data["verify"] = {
             "ok": check.ok,
             "generations": check.generations,

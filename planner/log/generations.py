@@ -36,6 +36,14 @@ def loads(data: bytes) -> Any:
         return json.loads(data)
 
 
+def message_at(data: bytes, at: int) -> Message:
+    """The message record at offset ``at`` of a decompressed chunk (a message index's offset)."""
+    length = struct.unpack_from("<Q", data, at + 1)[0]
+    if at + 9 + length > len(data):
+        raise ValueError(f"a message at byte {at} runs past the end of its chunk")
+    return Message.read(ReadDataStream(io.BytesIO(data[at + 9 : at + 9 + length])), length)
+
+
 class GenerationLog(Sequence[GenerationRecord]):
     """Generation records at (chunk start, message offset in the chunk), in file order."""
 
@@ -44,6 +52,8 @@ class GenerationLog(Sequence[GenerationRecord]):
         self._chunks = np.asarray(chunks, dtype=np.int64)
         self._offsets = np.asarray(offsets, dtype=np.int64)
         self._cached: tuple[int, bytes] | None = None
+        self._distances = np.full(len(self._chunks), np.nan)
+        """Each generation's distance flown, remembered as it is decoded (a float each)."""
 
     def __len__(self) -> int:
         return len(self._chunks)
@@ -66,6 +76,13 @@ class GenerationLog(Sequence[GenerationRecord]):
         for k in range(len(self)):
             yield self._decode(k)
 
+    def distance_m(self) -> float:
+        """The distance flown over every generation, the same sum ``replay``'s summary always made; what
+        a replay decoded is remembered, so a summary after ``--verify`` makes no second pass."""
+        for k in np.flatnonzero(np.isnan(self._distances)):
+            self._decode(int(k))
+        return sum(self._distances.tolist())
+
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, Sequence) or isinstance(other, str | bytes):
             return NotImplemented
@@ -80,14 +97,14 @@ class GenerationLog(Sequence[GenerationRecord]):
         start, at = int(self._chunks[k]), int(self._offsets[k])
         data = self._chunk(start)
         try:
-            length = struct.unpack_from("<Q", data, at + 1)[0]
-            message = Message.read(ReadDataStream(io.BytesIO(data[at + 9 : at + 9 + length])), length)
-            return GenerationRecord.from_json(loads(message.data))
+            record = GenerationRecord.from_json(loads(message_at(data, at).data))
         except (ValueError, KeyError, TypeError, IndexError, struct.error) as exc:
             raise LogError(
                 f"{self.path}: the generation record at byte {at} of the chunk at byte {start} does not "
                 f"decode ({type(exc).__name__})"
             ) from None
+        self._distances[k] = sum(record.distances)
+        return record
 
     def _chunk(self, start: int) -> bytes:
         if self._cached is not None and self._cached[0] == start:

@@ -42,7 +42,7 @@ from mcap.records import (
 from mcap.stream_reader import CRCValidationError, StreamReader
 
 from planner.log import records as r
-from planner.log.generations import GenerationLog, loads
+from planner.log.generations import GenerationLog, loads, message_at
 from planner.log.index import chunk_bytes, read_index
 from planner.log.writer import LogError
 
@@ -398,11 +398,14 @@ def _read_indexed(path: Path) -> LogContents | None:
             attachments = {a.name: a.data for a in _records_at(f, index.attachments, size)}
             metadata = {m.name: dict(m.metadata) for m in _records_at(f, index.metadata, size)}
             wanted = {cid: c.topic for cid, c in index.channels.items() if c.topic in PLANNER_TOPICS}
-            places: list[tuple[int, int]] = []  # generation records: decoded when used (GenerationLog)
+            # with every byte under the data CRC, a generation record is decoded when used (GenerationLog);
+            # without it, here, so that a bad one sends the log to the linear reader, which says where
+            lazy = whole is True
+            places: list[tuple[int, int]] = []
             found: list[tuple[int, int, str, bytes]] = []
             for chunk in index.chunks:
-                data = None
-                if whole is None or any(wanted[c] != r.GENERATION_TOPIC for c, _ in chunk.message_indexes):
+                data = b""
+                if not lazy or any(wanted[c] != r.GENERATION_TOPIC for c, _ in chunk.message_indexes):
                     f.seek(chunk.start + 1 + 8)
                     data = chunk_bytes(Chunk.read(ReadDataStream(f)))  # checks the chunk's CRC
                 for cid, offset in chunk.message_indexes:
@@ -410,20 +413,18 @@ def _read_indexed(path: Path) -> LogContents | None:
                     head = ReadDataStream(f)
                     head.read1(), head.read8()
                     for _, at in MessageIndex.read(head).records:
-                        if wanted[cid] == r.GENERATION_TOPIC:
+                        if lazy and wanted[cid] == r.GENERATION_TOPIC:
                             places.append((chunk.start, at))
-                            continue
-                        assert data is not None
-                        length = struct.unpack_from("<Q", data, at + 1)[0]
-                        message = Message.read(
-                            ReadDataStream(io.BytesIO(data[at + 9 : at + 9 + length])), length
-                        )
-                        found.append((chunk.start, at, wanted[message.channel_id], message.data))
+                        else:
+                            found.append((chunk.start, at, wanted[cid], message_at(data, at).data))
         found.sort()
         places.sort()
+        generations: list[r.GenerationRecord] = []
         events, result = [], None
         for _, _, topic, payload in found:
-            if topic == r.EVENT_TOPIC:
+            if topic == r.GENERATION_TOPIC:
+                generations.append(r.GenerationRecord.from_json(loads(payload)))
+            elif topic == r.EVENT_TOPIC:
                 events.append(json.loads(payload)["text"])
             else:
                 result = json.loads(payload)
@@ -453,7 +454,9 @@ def _read_indexed(path: Path) -> LogContents | None:
         run=run,
         parameters=metadata.get(r.PARAMETERS_METADATA, {}),
         channels=channels,
-        generations=GenerationLog(path, [c for c, _ in places], [at for _, at in places]),
+        generations=GenerationLog(path, [c for c, _ in places], [at for _, at in places])
+        if lazy
+        else tuple(generations),
         events=tuple(events),
         result=result,
         start_ns=stats.message_start_time if stats.message_count else None,

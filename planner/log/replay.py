@@ -17,6 +17,7 @@ from planner.engine import make_engine
 from planner.experiments.montecarlo import trial_streams
 from planner.fleets.replay import Diverged, Divergence, LogExhausted, ReplayFleet
 from planner.log import records as r
+from planner.log.generations import GenerationLog
 from planner.log.reader import LogContents
 from planner.log.writer import LogError
 from planner.loop import run_mission
@@ -98,7 +99,9 @@ def summary(log: LogContents) -> dict[str, Any]:
         "duration_s": round(log.duration_s, 3),
         "generations": len(log.generations),
         "search_time_s": None if last is None else last.search_time_s,
-        "distance_m": sum(sum(g.distances) for g in log.generations),
+        "distance_m": log.generations.distance_m()
+        if isinstance(log.generations, GenerationLog)
+        else sum(sum(g.distances) for g in log.generations),
         "stopped_by": result.get("stopped_by"),
         "sources": [] if last is None else list(last.declared_sources),
         "vehicles_lost": result.get("vehicles_lost"),
