@@ -34,12 +34,16 @@ ROOT = Path(__file__).resolve().parent.parent
 SITE = ROOT / "tests" / "data" / "gs-two-sources.toml"
 
 CHILD = """
-import json, resource, sys, time
-imported = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+import json, sys, time
+
+def peak_mb():  # this process's own high-water mark (ru_maxrss would carry the parent's over exec)
+    with open("/proc/self/status") as status:
+        return next(int(line.split()[1]) for line in status if line.startswith("VmHWM:")) / 1024
+
 import planner
 from planner.log.reader import read_log
 from planner.log.replay import summary, verify
-imported = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+imported = peak_mb()
 wall, cpu = time.perf_counter(), time.process_time()
 log = read_log(sys.argv[1])
 read_s = time.perf_counter() - wall
@@ -49,7 +53,7 @@ print(json.dumps({
     "wall_s": time.perf_counter() - wall,
     "cpu_s": time.process_time() - cpu,
     "read_s": read_s,
-    "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+    "rss_mb": peak_mb(),
     "imported_mb": imported,
     "ok": check.ok,
     "generations": check.generations,
