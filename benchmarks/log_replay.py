@@ -8,9 +8,10 @@ with a log into a temporary directory. For each log, what `planner replay LOG --
 log, its summary, re-run the engine) is timed in a fresh process each repeat, so each run's peak RSS is
 its own; with ``--baseline REV`` the same is done with the planner of git revision REV (extracted with
 ``git archive``), interleaved run by run, so both sides see the same machine. Prints medians: wall and
-CPU time, peak RSS (and the RSS after imports alone), against the mission's wall-clock time and the
-vehicles' own time (what the mission takes with real vehicles). ``--linear`` also times, in this
-process, the linear read a truncated log needs and `log recover` (slow on big logs).
+CPU time (and the whole process's wall time, start-up and imports included), peak RSS (and the RSS
+after imports alone), against the mission's wall-clock time and the vehicles' own time (what the
+mission takes with real vehicles). ``--linear`` also times, in this process, the linear read a
+truncated log needs and `log recover` (slow on big logs).
 """
 
 from __future__ import annotations
@@ -66,10 +67,13 @@ def _child(root: Path, log: Path) -> dict:
     """One `replay --verify` in a fresh interpreter importing the planner under ``root``."""
     env = {**os.environ, "PYTHONPATH": str(root)}
     argv = [sys.executable, "-c", CHILD, str(log)]
+    start = time.perf_counter()
     run = subprocess.run(argv, cwd=root, env=env, capture_output=True, text=True, check=False)
+    process_s = time.perf_counter() - start
     if run.returncode != 0:
         raise SystemExit(f"replay --verify of {log} under {root} failed:\n{run.stderr}")
     data = json.loads(run.stdout)
+    data["process_s"] = process_s  # the interpreter's start and the imports too, as the command has them
     if not data["planner"].startswith(str(root)):
         raise SystemExit(f"the child imported {data['planner']}, not the planner under {root}")
     return data
@@ -153,11 +157,13 @@ def main() -> None:
                 rss = statistics.median(d["rss_mb"] for d in done)
                 base = statistics.median(d["imported_mb"] for d in done)
                 ok = all(d["ok"] for d in done)
+                whole = statistics.median(d["process_s"] for d in done)
                 print(
                     f"  --verify, {name:<22} {t:7.2f} s wall ({read:5.2f} s reading), {cpu:6.2f} s CPU  "
                     f"{vehicle_s / t:7.0f}x vehicles' time ({vehicle_s / cpu:.0f}x per CPU s)   "
                     f"{wall_s / t:6.0f}x wall clock   peak RSS {rss:6.0f} MB ({base:.0f} MB after imports)   "
-                    f"{'verified' if ok else 'DIVERGED'} {done[0]['generations']} generations"
+                    f"{'verified' if ok else 'DIVERGED'} {done[0]['generations']} generations; "
+                    f"{whole:.2f} s with the interpreter's start and the imports"
                 )
             if args.linear:
                 rows = [
