@@ -68,6 +68,12 @@ class _LiveAction(argparse.Action):
     def __call__(self, parser, namespace, values, option_string=None) -> None:  # type: ignore[no-untyped-def]
         from planner.log.live import parse_address
 
+        if values and (values.endswith((".toml", ".mcap")) or os.path.exists(values)):
+            raise argparse.ArgumentError(
+                self,
+                f"takes an optional [HOST:]PORT, and {values!r} is a file: write the file before "
+                f"--live (e.g. planner {parser.prog.split()[-1]} {values} --live)",
+            )
         try:
             setattr(namespace, self.dest, parse_address(values or ""))
         except ValueError as exc:

@@ -3,6 +3,8 @@ Foxglove WebSocket protocol as the Foxglove app does, against real mock vehicles
 
 from __future__ import annotations
 
+import contextlib
+import io
 import json
 import socket
 import struct
@@ -283,6 +285,17 @@ def test_a_bad_live_address_is_one_line_and_exit_2(value, words, tmp_path):
         assert run.returncode == 2
         assert words in run.stderr and len(run.stderr.strip().splitlines()) == 1
         assert "Traceback" not in run.stderr
+
+
+def test_live_written_before_the_mission_file_says_to_put_the_file_first():
+    from planner.cli import main
+
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), pytest.raises(SystemExit) as ended:
+        main(["run", "--live", str(MISSION)])
+    assert ended.value.code == 2
+    assert "is a file: write the file before --live" in err.getvalue()
+    assert f"planner run {MISSION} --live" in err.getvalue()
 
 
 def test_a_live_port_in_use_stops_run_before_any_vehicle_starts(tmp_path, live_run):
