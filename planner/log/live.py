@@ -35,6 +35,9 @@ LATCHED = frozenset({r.MAP_TOPIC, r.GENERATION_TOPIC, r.RESULT_TOPIC})
 LINGER_S = 1.0
 """After the last message, how long the server stays up so that clients' queues drain."""
 SERVED_ENCODING = "json"
+BACKLOG_MESSAGES = 32768
+"""Messages buffered per client before the SDK drops the oldest (its default, 1024, is under a
+second of a 10-vehicle mission at speed-up 50: a client held up that long lost generations)."""
 
 
 class LiveError(LogError):
@@ -166,6 +169,7 @@ class FoxgloveSink:
                 port=self.address.port,
                 context=self._context,
                 server_listener=self._subscriptions,
+                message_backlog_size=BACKLOG_MESSAGES,
             )
         except RuntimeError as exc:
             reason = str(exc).removeprefix("FoxgloveError: ").removeprefix("Failed to bind port: ")
