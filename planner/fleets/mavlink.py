@@ -25,6 +25,7 @@ from planner.fleets.errors import FleetError, MostVehiclesLost
 from planner.fleets.latency import Latencies
 from planner.fleets.leg import CLOCK_STALL_MARGIN_S, Leg, Step, longest_leg_s
 from planner.fleets.nest import nest_reading, settled_for
+from planner.fleets.schedule import Pending, Schedule, next_report, station_s
 from planner.fleets.watchdog import Watchdog
 from planner.fleets.watchdog import mode_name as watchdog_mode_name
 from planner.mavlink import protocol
@@ -124,7 +125,7 @@ class MavlinkFleet:
             ),
             0,
         )
-        self.counts.update(fence_adjusted=0, separation_moved=0)
+        self.counts.update(fence_adjusted=0, separation_moved=0, order_slack_fired=0)
         self.takeoff_fleet_s: dict[int, float] = {}
         """The fleet clock when each vehicle was first seen airborne."""
         self.landed_fleet_s: dict[int, float] = {}
@@ -137,7 +138,9 @@ class MavlinkFleet:
         self._last_read_done: float | None = None
         self.asynchronous = asynchronous
         self._legs: dict[int, Leg] = {}
-        """Asynchronous: each vehicle's open leg, across reports."""
+        """Asynchronous: each vehicle's leg not yet reported (flying, or done and waiting its turn)."""
+        self.schedule = Schedule(speed_m_s, station_s(flight))
+        """Asynchronous: when each leg is due, the order in which the engine is told of them."""
         self._leg_marks: dict[int, Mark] = {}
         self._report_mark: Mark | None = None
         """Asynchronous: the fleet clock's mark at the first dispatch; reports are timed from it."""
@@ -407,21 +410,23 @@ class MavlinkFleet:
         legs = self._legs
         step = self._stepper(legs, self._leg_marks)
         step()
+        ended: dict[int, Leg] = {}
 
         def some_ended() -> bool:
-            return (
-                not legs
-                or any(not leg.open or rid not in self.active for rid, leg in legs.items())
-                or bool(self.watchdog.rejoined)
-            )
+            ended.clear()
+            ended.update(self._ended_in_order(legs))
+            return not legs or bool(ended) or bool(self.watchdog.rejoined)
 
         cap = self.wait(some_ended, self._leg_budget_s(), step)
-        ended = {rid: leg for rid, leg in legs.items() if not leg.open or rid not in self.active}
         if cap is not None:  # nobody ended within the longest leg: every open leg is given up
             ended = dict(legs)
-        for rid in ended:
+        for rid, leg in ended.items():
             del legs[rid]
             self._leg_marks.pop(rid, None)
+            if leg.done_s is not None and rid in self.active:
+                self.schedule.tell(rid, self._nest_position(rid, leg))
+            else:
+                self.schedule.drop(rid)
         skipped = {rid for rid in targets.robot_ids if rid not in new}  # out of the search meanwhile
         gone = tuple(
             sorted(
@@ -429,6 +434,25 @@ class MavlinkFleet:
             )
         )
         return self._report(ended, cap, targets.generation, dropped=gone)
+
+    def _ended_in_order(self, legs: dict[int, Leg]) -> dict[int, Leg]:
+        """The legs to report now (asynchronous): any that ended without a reading or whose vehicle
+        left the search, at once; else the finished ones in the order of the schedule
+        (``schedule.next_report``), so the engine is told what the seed, not the machine, decides."""
+        active = set(self.active)
+        broken = {rid: leg for rid, leg in legs.items() if rid not in active or leg.given_up is not None}
+        if broken or self.watchdog.rejoined:
+            return broken
+        pending = {}
+        for rid, leg in legs.items():
+            waited = 0.0
+            if leg.done_s is not None:
+                waited = (self.trackers[rid].time_s or leg.done_s) - leg.done_s
+            pending[rid] = Pending(self.schedule.due[rid], leg.done_s is not None, waited)
+        ids = next_report(pending, self.flight.order_slack_s)
+        if ids and pending[ids[0]].due_s != min(p.due_s for p in pending.values()):
+            self.counts["order_slack_fired"] += 1
+        return {rid: legs[rid] for rid in ids}
 
     def _start_legs(self, targets: Targets) -> dict[int, Leg]:
         ids = [rid for rid in targets.robot_ids if rid in self.links and rid in self.active]
@@ -441,6 +465,8 @@ class MavlinkFleet:
             now = self.trackers[rid].time_s or 0.0
             goal_local = (float(positions[k, 0]), float(positions[k, 1]))
             legs[rid] = Leg(goal, goal_local, self.local_position(rid), now, now)
+            if self.asynchronous:
+                self.schedule.start(rid, goal_local)
             flown = self._legs_flown.get(rid, 0)
             self._legs_flown[rid] = flown + 1
             # synchronous: by the generation; asynchronous: by the vehicle's own legs
@@ -599,7 +625,7 @@ class MavlinkFleet:
         altitudes = np.array([self.altitude[rid] for rid in ids], dtype=float)
         layers = np.array([self.layer[rid] for rid in ids], dtype=int)
         # asynchronous dispatch: the goals of the vehicles still flying are kept clear of too
-        flying = [r for r, leg in self._legs.items() if r not in ids and leg.open and r in self.active]
+        flying = [r for r in self._legs if r not in ids and r in self.active]
         occupied = np.array([self._legs[r].goal_local for r in flying], dtype=float).reshape(-1, 2)
         held_layers = np.array([self.layer[r] for r in flying], dtype=int)
         separation = self.flight.min_separation

@@ -18,6 +18,7 @@ from planner.engine.geometry import FloatArray
 from planner.fleets.base import FlightReport, PathSamples
 from planner.fleets.nest import nest_reading, settled_for
 from planner.fleets.path import straight_path_samples
+from planner.fleets.schedule import SAMPLE_RATE_HZ, distance_m, leg_s, station_s
 from planner.mission.schema import Flight
 from planner.world.field import GasField
 from planner.world.navigation import NavigationModel, arrival_points, gps_start, gps_step
@@ -35,10 +36,6 @@ class _Leg:
     origin: FloatArray
     goal: FloatArray
     distance: float
-
-
-SAMPLE_RATE_HZ = 4.0
-"""Gas samples per second of the time-stepped flights (the mock's and ArduPilot scripts' GAS rate)."""
 
 
 class SimFleet:
@@ -86,7 +83,7 @@ class SimFleet:
             )
         self.asynchronous = asynchronous
         self.dt = 1.0 / sample_rate_hz
-        self.station_s = max(self.flight.dwell_s, self.flight.samples_per_nest * self.dt)
+        self.station_s = station_s(self.flight, sample_rate_hz)
         """A leg's time on station in the ideal world's vehicle time: the dwell, or the samples'."""
         self._legs: dict[int, _Leg] = {}
         """Asynchronous: each robot in flight, and when it will be done."""
@@ -148,10 +145,10 @@ class SimFleet:
             here = self._here.get(rid)
             if here is None:
                 here = goal[k] if self.launch is None else self.launch
-            distance = float(np.hypot(*(goal[k] - here)))
+            distance = distance_m(here, goal[k])
             deploy = rid not in self._here and self.launch is None  # placed, as the paper deploys
-            leg_s = 0.0 if deploy else distance / self.speed + self.station_s
-            self._legs[rid] = _Leg(self.time_s + leg_s, np.asarray(here, float), goal[k].copy(), distance)
+            duration = 0.0 if deploy else leg_s(distance, self.speed, self.station_s)
+            self._legs[rid] = _Leg(self.time_s + duration, np.asarray(here, float), goal[k].copy(), distance)
         if not self._legs:
             return FlightReport((), np.empty((0, 2)), np.empty(0), np.empty(0), 0.0, dropped=())
         first = min(leg.done_s for leg in self._legs.values())

@@ -93,6 +93,11 @@ class Flight:
     """Longest a vehicle may take to arrive in one generation, simulated seconds."""
     dwell_s: Annotated[float, Ge(0)] = 1.0
     """Time on station after arrival while gas samples are collected, simulated seconds."""
+    order_slack_s: Annotated[float, Ge(0)] = 2.0
+    """Asynchronous dispatch: a vehicle's reading is told to the engine in the order the legs are
+    due on the simulation's schedule (distance / speed, then the time on station), so the seed, not
+    the machine, decides the search; a vehicle done and waiting this long (its own seconds) for a
+    leg due earlier is told anyway (planner/fleets/schedule.py). 0: each as soon as it is in."""
     samples_per_nest: Annotated[int, Ge(1)] = 3
     """Gas samples aggregated into one reading (the last ones taken on station)."""
     nest_reading: NestReading = "mean"
