@@ -146,9 +146,9 @@ def test_replay_verify_reproduces_an_asynchronous_mission(tmp_path):
 
 def test_against_the_mock_an_asynchronous_mission_declares_the_simulated_sources_and_replays(tmp_path):
     """The determinism test's site (tests/test_ground_station.py) with the default engine and
-    asynchronous dispatch, flown against sitl_mock over UDP and logged: the sources the
-    simulation declares with the same seed are declared within b/2, no vehicle hovers waiting for
-    another, and ``replay --verify`` re-runs the logged mission exactly."""
+    asynchronous dispatch, flown against sitl_mock over UDP and logged: the search the simulation
+    flies with the same seed (its generations, its sources within the arrival tolerance), little
+    hovering, and ``replay --verify`` re-runs the logged mission exactly."""
     text = SITE.read_text().replace(
         'name = "improved-paper"', 'name = "improved"\ndispatch = "asynchronous"', 1
     )
@@ -180,7 +180,11 @@ def test_against_the_mock_an_asynchronous_mission_declares_the_simulated_sources
     expected = np.array(simulated.declared)
     assert flown.shape == expected.shape
     gap = np.linalg.norm(flown[:, None] - expected[None], axis=-1).min(axis=1)
-    assert (gap <= mission.algorithm.territory_side / 2).all(), (flown, expected)
+    # the engine is told in the schedule's order (planner/fleets/schedule.py), the simulation's:
+    # the same search, generation for generation, not only the same sources
+    assert (gap <= mission.flight.arrival_tolerance).all(), (flown, expected)
+    assert data["generations"] == simulated.generations
+    assert data["ground_station"]["order_slack_fired"] == 0
     check = verify(read_log(path))
     assert check.ok, check.divergence
 

@@ -52,10 +52,10 @@ def next_report(pending: Mapping[int, Pending], slack_s: float) -> tuple[int, ..
     """The vehicles to report now, in id order; () while the earliest due leg is still flying.
 
     The legs due first are reported together once every one of them is done (ties as the
-    simulation has them). A leg done and waiting ``slack_s`` or more of its vehicle's time for
-    one due earlier, still flying, is reported anyway, with the others of its due time that are
-    done: a vehicle far behind its schedule (a lost target re-sent, a gust, a slow autopilot) holds
-    the others up by at most that much, and only then does the order depend on the flight's timing.
+    simulation has them). Once a finished leg has waited ``slack_s`` or more of its vehicle's time
+    for one due earlier and still flying, the finished legs go on without it, the earliest due
+    first: a vehicle far behind its schedule (a lost target re-sent, a gust, a slow autopilot)
+    holds the others up by at most that much, and only then does the order depend on the timing.
     Legs due at the same time wait for each other (the deployment, all due at 0, is reported once)."""
     if not pending:
         return ()
@@ -63,10 +63,10 @@ def next_report(pending: Mapping[int, Pending], slack_s: float) -> tuple[int, ..
     due_first = [rid for rid, p in pending.items() if p.due_s == first]
     if all(pending[rid].done for rid in due_first):
         return tuple(sorted(due_first))
-    late = [p.due_s for p in pending.values() if p.done and p.due_s > first and p.waited_s >= slack_s]
-    if not late:
+    waiting = [p for p in pending.values() if p.done and p.due_s > first]
+    if not any(p.waited_s >= slack_s for p in waiting):
         return ()
-    earliest = min(late)
+    earliest = min(p.due_s for p in waiting)
     return tuple(sorted(rid for rid, p in pending.items() if p.done and p.due_s == earliest))
 
 
