@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from mcap.reader import make_reader
+from mcap.reader import McapReader, make_reader
 from mcap.writer import Writer
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
@@ -181,25 +181,32 @@ def test_verify_reproduces_every_target_of_a_logged_mission(simulated):
     assert data["sources"] and data["message_counts"]["HEARTBEAT in"] > 0
 
 
+def copy_all_but_messages(reader: McapReader, writer: Writer) -> dict[int, int]:
+    """Schemas, channels, attachments and metadata of ``reader``'s log into a started ``writer``;
+    the writer's channel id for each of the reader's."""
+    s = reader.get_summary()
+    assert s is not None
+    schemas = {sid: writer.register_schema(x.name, x.encoding, x.data) for sid, x in s.schemas.items()}
+    channels = {
+        cid: writer.register_channel(c.topic, c.message_encoding, schemas.get(c.schema_id, 0), c.metadata)
+        for cid, c in s.channels.items()
+    }
+    for a in reader.iter_attachments():
+        writer.add_attachment(a.create_time, a.log_time, a.name, a.media_type, a.data)
+    for m in reader.iter_metadata():
+        writer.add_metadata(m.name, m.metadata)
+    return channels
+
+
 def tamper_reading(source: Path, target: Path, generation: int, index: int, delta: float = 5.0) -> int:
     """Copy ``source`` with one reading of one generation raised by ``delta`` (far above any real one:
     the new best); returns the robot it belongs to."""
     robot = -1
     with source.open("rb") as f, target.open("wb") as out:
         reader = make_reader(f)
-        s = reader.get_summary()
-        assert s is not None
         writer = Writer(out)
         writer.start()
-        schemas = {sid: writer.register_schema(x.name, x.encoding, x.data) for sid, x in s.schemas.items()}
-        channels = {
-            cid: writer.register_channel(c.topic, c.message_encoding, schemas.get(c.schema_id, 0), c.metadata)
-            for cid, c in s.channels.items()
-        }
-        for a in reader.iter_attachments():
-            writer.add_attachment(a.create_time, a.log_time, a.name, a.media_type, a.data)
-        for m in reader.iter_metadata():
-            writer.add_metadata(m.name, m.metadata)
+        channels = copy_all_but_messages(reader, writer)
         for _, channel, message in reader.iter_messages():
             data = message.data
             if channel.topic == r.GENERATION_TOPIC:

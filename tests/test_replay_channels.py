@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
-from test_log_files import write_simulated_log
+from test_log_files import copy_all_but_messages, write_simulated_log
 
 from planner.log import generations as lazy
 from planner.log import reader
@@ -48,20 +48,10 @@ def copy_with_camera(
     written = 0
     with source.open("rb") as f, target.open("wb") as out:
         lib = make_reader(f)
-        s = lib.get_summary()
-        assert s is not None
         writer = Writer(out, chunk_size=4096, compression=CompressionType.ZSTD, enable_data_crcs=True)
         writer.start()
-        schemas = {sid: writer.register_schema(x.name, x.encoding, x.data) for sid, x in s.schemas.items()}
-        channels = {
-            cid: writer.register_channel(c.topic, c.message_encoding, schemas.get(c.schema_id, 0), c.metadata)
-            for cid, c in s.channels.items()
-        }
+        channels = copy_all_but_messages(lib, writer)
         camera = writer.register_channel(CAMERA, "raw", 0)
-        for a in lib.iter_attachments():
-            writer.add_attachment(a.create_time, a.log_time, a.name, a.media_type, a.data)
-        for m in lib.iter_metadata():
-            writer.add_metadata(m.name, m.metadata)
         for _, channel, message in lib.iter_messages():
             data = message.data
             if change is not None and channel.topic == r.GENERATION_TOPIC:
