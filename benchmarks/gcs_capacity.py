@@ -1,13 +1,16 @@
 """How many vehicles one ground-station process drives with every generation's targets delivered.
 
-    python benchmarks/gcs_capacity.py [--counts 50,100,150,200] [--generations 5] [--speedup 5]
+    python benchmarks/gcs_capacity.py [--counts 50,100,150,200,250] [--generations 5] [--speedup 5]
 
 For each count N: N sitl_mock vehicles in a child process (paper-4-sources' site), one ground
 station in this process. It connects, arms and launches all N, then flies ``--generations``
 generations of random targets over the whole area; a generation counts as delivered when every
 vehicle confirmed its target, arrived and reported its gas. Prints, per N, the delivered
-generations, the median wall time per generation, and this process's CPU time per generation
-(the ground station's own cost, whatever the mock's).
+generations and targets confirmed, the median wall time per generation, this process's CPU time
+per generation (the ground station's own cost, whatever the mock's) and as a share of one core
+(issue 18's goal: 250 vehicles at speed-up 5 within 0.6 of a core), and the ground station's
+wall-clock latencies (planner/fleets/latency.py): from a generation's last nest reading to the
+next targets all sent, and from a target sent to its confirmation, p50 and p99.
 """
 
 from __future__ import annotations
@@ -32,7 +35,7 @@ MISSION = ROOT / "missions" / "paper-4-sources.toml"
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--counts", default="50,100,150,200")
+    parser.add_argument("--counts", default="50,100,150,200,250")
     parser.add_argument("--generations", type=int, default=5)
     parser.add_argument("--speedup", type=float, default=5.0)
     args = parser.parse_args()
@@ -64,12 +67,23 @@ def main() -> None:
             except FleetError as exc:
                 print(f"{count} vehicles: could not fly ({exc})", flush=True)
                 continue
+            latency = fleet.latency.summary()
+            think = percentiles(latency.get("report_to_targets", {}))
+            confirm = percentiles(latency.get("target_to_confirmation", {}))
+            wall, cpu = statistics.median(walls), statistics.median(cpus)
             print(
-                f"{count} vehicles: {delivered}/{args.generations} generations delivered to every vehicle; "
-                f"median {statistics.median(walls):.2f} s wall and {statistics.median(cpus):.2f} s "
-                f"ground-station CPU per generation (speed-up {args.speedup:g})",
+                f"{count} vehicles: {delivered}/{args.generations} generations delivered to every vehicle, "
+                f"{fleet.counts['targets_confirmed']}/{fleet.counts['targets_sent']} targets confirmed; "
+                f"median {wall:.2f} s wall and {cpu:.2f} s ground-station CPU per generation "
+                f"({cpu / wall:.2f} of a core, speed-up {args.speedup:g}); last reading to next targets "
+                f"p50/p99 {think} ms, target to confirmation p50/p99 {confirm} ms",
                 flush=True,
             )
+
+
+def percentiles(figures: dict) -> str:
+    """``p50/p99`` of one latency's summary, in whole milliseconds ("-/-": none measured)."""
+    return "/".join(f"{figures[k]:.0f}" if k in figures else "-" for k in ("p50_ms", "p99_ms"))
 
 
 if __name__ == "__main__":
