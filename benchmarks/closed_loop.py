@@ -1,12 +1,15 @@
 """Closed-loop missions over MAVLink against sitl_mock, quiet or beside CPU hogs: does the main job finish?
 
-    python benchmarks/closed_loop.py [--mission missions/paper-4-sources.toml] [--missions 20]
+    python benchmarks/closed_loop.py [--mission missions/survey-4-sources.toml] [--missions 20]
                                      [--speedup X] [--hogs N] [--first-seed 1] [--dispatch D]
     python benchmarks/closed_loop.py --compare-speedups 10,50,100 [--hogs N] [--seed 1]
 
-Each mission is the main job exactly as a user runs it: ``planner run MISSION --seed S --result R
---log L`` in a child process (ground station, log writer and mock vehicles: three processes), judged
-by ``success`` in its result JSON (the engine issue's strict rule against the simulated sources).
+Each mission is the main job exactly as a user runs it (by default the README's,
+``missions/survey-4-sources.toml``: the paper's four-source site, asynchronous dispatch; give
+``--mission missions/paper-4-sources.toml`` for the paper's synchronous generation): ``planner run
+MISSION --seed S --result R --log L`` in a child process (ground station, log writer and mock
+vehicles: three processes), judged by ``success`` in its result JSON (the engine issue's strict
+rule against the simulated sources).
 ``--hogs N`` runs N ``python3 -c 'while True: pass'`` beside every mission, started before it and
 ended after it. Prints one line per mission and the totals: successes with a 95% Wilson interval,
 median and largest wall time, median mission time (the vehicles' clock), the achieved speed-up,
@@ -211,7 +214,7 @@ def compare(args: argparse.Namespace) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--mission", default=str(ROOT / "missions" / "paper-4-sources.toml"))
+    parser.add_argument("--mission", default=str(ROOT / "missions" / "survey-4-sources.toml"))
     parser.add_argument("--missions", type=int, default=20)
     parser.add_argument(
         "--speedup", type=float, default=None, help="default: the mission's simulation.speedup"

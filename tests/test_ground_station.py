@@ -141,11 +141,13 @@ def test_a_vehicle_that_never_answers_is_named(mission, tmp_path):
     assert result.stopped_by.startswith("error: vehicle(s) 1 (udpin:127.0.0.1:0) sent no heartbeat")
 
 
-def test_paper_four_source_mission_with_fifty_mock_vehicles():
-    """The README's main job, closed loop in CI: 50 vehicles, ended by the evidence stop rule."""
+def test_the_main_job_with_fifty_mock_vehicles():
+    """The README's main job, closed loop in CI: 50 vehicles on the paper's four-source site,
+    asynchronous dispatch, ended by the evidence stop rule."""
     import dataclasses
 
-    mission = load_mission(ROOT / "missions" / "paper-4-sources.toml")
+    mission = load_mission(ROOT / "missions" / "survey-4-sources.toml")
+    assert mission.algorithm.dispatch == "asynchronous"
     # In this process the mock's 50 Hz cap thins its telemetry on the vehicles' clock, so each
     # generation takes twice the vehicle time it takes against `planner run`'s mock: a big pack, so
     # that the search, not the battery, ends it (the battery is flown by benchmarks/closed_loop.py).
