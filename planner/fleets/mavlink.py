@@ -390,7 +390,8 @@ class MavlinkFleet:
 
     def fly_to(self, targets: Targets) -> FlightReport:
         """Send each active vehicle of ``targets`` its target; synchronous: wait until every one
-        has its nest reading; asynchronous: until any vehicle in flight (these or earlier ones) has.
+        has its nest reading; asynchronous: until the leg next on the schedule (these or earlier
+        vehicles') has, or a leg ended without one (``_ended_in_order``).
 
         Each leg ends on its own vehicle's clock (``Leg``). A vehicle that is heard but came back
         without a reading is not lost: it is reported as rejoining, so it flies the next generation."""
