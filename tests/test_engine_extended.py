@@ -405,11 +405,12 @@ def test_a_position_far_outside_covers_the_nearest_edge_cell_and_one_not_finite_
     assert e.visited.sum() == 1 and e.visited[-1, -1]
 
 
-def test_a_cell_behind_a_territory_is_given_up_instead_of_holding_a_robot_at_its_edge():
-    """The last unsampled cell lies east of a territory, the robot west of it: its capped flight
-    ends inside the territory and the expulsion sends it back where it is. The cell is given up,
-    and the robot goes on (a random walk once every cell is sampled). It happens where b/2 is
-    more than the flight cap (4 m): here b = 12 m."""
+def test_a_cell_behind_a_territory_is_reached_round_it_not_given_up():
+    """The last unsampled cell lies east of a territory, the robot west of it, and no free point
+    within one flight gets nearer along the free cells (b = 12 m, 3 m apart, 4 m flights): the
+    robot goes round one cell at a time, never into the territory, and samples the cell itself.
+    Before, the cell was given up unsampled, and the evidence rule took it as covered: on layout 7
+    of seed 2718 that stopped missions with a source in such a cell never read."""
     e = engine(seed=0, robots=1, n_hat=1, discovery_rate=0.0, territory_side=12.0)
     t = e.ask()
     e.tell(t.robot_ids, [[16.0, 25.0]], [0.0])
@@ -417,14 +418,19 @@ def test_a_cell_behind_a_territory_is_given_up_instead_of_holding_a_robot_at_its
     e._rebuild_geometry()
     e.visited[:] = True
     behind = (np.array([38.0, 25.0]) - AREA.lower) // e._cell
-    e.visited[int(behind[1]), int(behind[0])] = False
-    positions = []
-    for _ in range(4):
+    row, col = int(behind[1]), int(behind[0])
+    e.visited[row, col] = False
+    told = []
+    for _ in range(20):
         t = e.ask()
-        positions.append(t.positions[0].copy())
+        told.append(t.positions[0].copy())
         e.tell(t.robot_ids, t.positions, [0.0])
-    assert e.visited.all()
-    assert len({tuple(np.round(p, 6)) for p in positions}) > 1
+        if e.visited[row, col]:
+            break
+    told = np.array(told)
+    assert e.visited[row, col]
+    assert e._cell_index(told[-1:])[0] == row * e._shape[1] + col  # sampled there, not given up
+    assert not e.in_territory(told).any()
 
 
 def _walled_engine(height: float):

@@ -362,12 +362,32 @@ class ExtendedCSA(ImprovedCSA):
         to_goal = np.where(near, along[:, self._free_point_cells()], np.inf)
         pick = to_goal.argmin(axis=1)
         best = to_goal[rows, pick]
-        progress = np.isfinite(best) & (best < along[rows, self._cell_index(o)] - 1e-9)
-        self._visit(g[~progress])
+        here = along[rows, self._cell_index(o)]
+        progress = np.isfinite(best) & (best < here - 1e-9)
+        # a free path leads on from the robot's cell but no free point within one flight gets
+        # nearer along it (a corridor the free points are too sparse for): one cell along the path
+        onward = ~progress & np.isfinite(here)
+        # deep in a territory (no free point within one flight) nothing is known about the way on:
+        # the robot is expelled first and the cell stays open
+        self._visit(g[~progress & ~onward & near.any(axis=1)])
         out = capped.copy()
-        moved = np.flatnonzero(inside)[progress]
-        out[moved] = free[pick[progress]]
+        index = np.flatnonzero(inside)
+        out[index[progress]] = free[pick[progress]]
+        if onward.any():
+            hops = self._next_hops(o[onward], along[onward])
+            out[index[onward]] = cap_flights(o[onward], hops, self.config.extensions.flight_cap)
         return out
+
+    def _next_hops(self, origins: FloatArray, along: FloatArray) -> FloatArray:
+        """The centre of the free neighbour of each origin's cell nearest the goal along free cells
+        (``along``: each goal's path lengths), or of the goal's cell when the origin is in it."""
+        graph = self._per_geometry()["graph"]
+        cells = self._cell_index(origins)
+        hops = np.empty(len(cells), dtype=np.intp)
+        for k, cell in enumerate(cells):
+            options = np.r_[cell, graph.indices[graph.indptr[cell] : graph.indptr[cell + 1]]]
+            hops[k] = options[np.argmin(along[k, options])]
+        return self._cell_centres[hops]
 
     def _per_geometry(self) -> dict[str, Any]:
         """The cache of values derived from the current territory squares alone."""
