@@ -15,9 +15,12 @@ ended after it. Prints one line per mission and the totals: successes with a 95%
 median and largest wall time, median mission time (the vehicles' clock), the achieved speed-up,
 the flight time (first takeoff to last landing) and the last declaration's mission time with their
 quartiles, the share of the vehicles' search time spent hovering while waiting for the next target
-(``hover_share``), the ground station's own time from a report to the next targets sent (wall clock,
-p50 and p99: at speed-up S each millisecond of it is S of the vehicles hovering), and the lowest
-battery any vehicle landed with.
+(``hover_share``, to the target's confirmation on the vehicle's 2 Hz stream: an upper bound; and
+``hover_share_until_sent``, to the vehicle's own time when the target went out: a lower bound), the
+flight time outside the mission time (the takeoff, the return and the landing), the ground
+station's own time from a report to the next targets sent (wall clock, p50 and p99: at speed-up S
+each millisecond of it is S of the vehicles hovering), and the lowest battery any vehicle landed
+with.
 
 ``--compare-speedups`` flies one seed at each speed-up and prints the mission time on the vehicles'
 clock, the declarations and the achieved speed-up side by side, with the largest spread of the
@@ -97,8 +100,10 @@ def describe(seed: int, data: dict | None, wall: float) -> str:
     last = (data.get("last_declaration_s") or 0.0) / 60
     low = lowest_landing_battery(data)
     battery = "-" if low is None else f"{low:.0f}%"
-    hover = data.get("hover_share")
+    hover, sent = data.get("hover_share"), data.get("hover_share_until_sent")
     waiting = "-" if hover is None else f"{hover:.0%}"
+    if hover is not None and sent is not None:
+        waiting = f"{sent:.0%}-{hover:.0%}"
     think = (data.get("ground_station_latency") or {}).get("report_to_targets")
     thinking = "-" if think is None else f"{think['p50_ms']:.0f}/{think['p99_ms']:.0f} ms"
     return (
@@ -135,7 +140,7 @@ def missions(args: argparse.Namespace) -> None:
         flush=True,
     )
     walls, times, paces, successes = [], [], [], 0
-    flights, lasts, batteries, hovers, thinks = [], [], [], [], []
+    flights, lasts, batteries, hovers, sents, thinks, ends = [], [], [], [], [], [], []
     for seed in range(args.first_seed, args.first_seed + args.missions):
         data, wall = run_mission(args.mission, seed, args.speedup, args.hogs, args.dispatch)
         print(describe(seed, data, wall), flush=True)
@@ -149,12 +154,16 @@ def missions(args: argparse.Namespace) -> None:
             paces.append(data["achieved_speedup"])
         if data.get("flight_time_s") is not None:
             flights.append(data["flight_time_s"] / 60)
+            if data["mission_time_s"] is not None:
+                ends.append(data["flight_time_s"] - data["mission_time_s"])
         if data.get("last_declaration_s") is not None:
             lasts.append(data["last_declaration_s"] / 60)
         if lowest_landing_battery(data) is not None:
             batteries.append(lowest_landing_battery(data))
         if data.get("hover_share") is not None:
             hovers.append(100 * data["hover_share"])
+        if data.get("hover_share_until_sent") is not None:
+            sents.append(100 * data["hover_share_until_sent"])
         think = (data.get("ground_station_latency") or {}).get("report_to_targets")
         if think is not None:
             thinks.append((think["p50_ms"], think["p99_ms"]))
@@ -173,10 +182,20 @@ def missions(args: argparse.Namespace) -> None:
         )
     if flights:
         print(f"flight time (first takeoff to last landing, vehicles' clock): {quartiles(flights)} min")
+    if ends:
+        print(
+            f"of it before the first target and after the stop (takeoff to 10 m, return and landing): "
+            f"{quartiles(ends)} s"
+        )
     if lasts:
         print(f"last declaration (mission time): {quartiles(lasts)} min")
     if hovers:
-        print(f"share of vehicle time hovering, waiting for the next target: {quartiles(hovers)} %")
+        print(
+            f"share of vehicle time hovering, waiting for the next target, to its confirmation (upper "
+            f"bound): {quartiles(hovers)} %"
+        )
+    if sents:
+        print(f"  to the target sent (lower bound): {quartiles(sents)} %")
     if thinks:
         p50 = statistics.median(t[0] for t in thinks)
         p99 = statistics.median(t[1] for t in thinks)

@@ -106,6 +106,7 @@ class FieldResult:
             "flight_time_s": self.fleet.flight_time_s(),
             "dispatch": mission.algorithm.dispatch,
             "hover_share": self.fleet.hover_share(),
+            "hover_share_until_sent": self.fleet.hover_share_until_sent(),
             "ground_station_latency": self.fleet.latency.summary(),
             "last_declaration_s": self.last_declaration_s(),
             "coverage": None

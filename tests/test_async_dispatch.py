@@ -174,6 +174,7 @@ def test_against_the_mock_an_asynchronous_mission_declares_the_simulated_sources
     # generation); what is left asynchronously is the link and the ground station, in vehicle
     # seconds at speed-up 50 (about 10%), and the 2 Hz confirmation stream's delay
     assert data["hover_share"] is not None and data["hover_share"] < 0.25
+    assert 0.0 < data["hover_share_until_sent"] < data["hover_share"]  # the bounds bracket it
     simulated = run_trial(mission, seed=1, trial=0, stop_mode="mission")
     assert simulated.success
     flown = np.array([[s["x"], s["y"]] for s in data["sources"]])

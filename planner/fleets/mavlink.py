@@ -147,12 +147,16 @@ class MavlinkFleet:
         self._reported_s = 0.0
         """Asynchronous: the fleet clock (from ``_report_mark``) at the last report."""
         self._done_s: dict[int, float] = {}
+        self._done_for_send: dict[int, float] = {}
         """Each vehicle's own time when its last leg was done (its wait for the next target starts)."""
         self.flying_s = 0.0
         """Vehicles' seconds from a target confirmed to its nest reading, summed over legs."""
         self.waited_s = 0.0
         """Vehicles' seconds from a nest reading to the vehicle holding its next target (waiting
         for the others, and for the ground station and the link), summed over legs."""
+        self.waited_to_send_s = 0.0
+        """The same, to the vehicle's own latest time when its next target went out (a lower bound:
+        the confirmation comes on a 2 Hz stream while the vehicle already flies)."""
         self._leg_speeds: dict[int, float | None] = {}
         """DO_CHANGE_SPEED sent with each vehicle's current target (``_speed_for``)."""
         self._legs_flown: dict[int, int] = {}
@@ -466,6 +470,9 @@ class MavlinkFleet:
             now = self.trackers[rid].time_s or 0.0
             goal_local = (float(positions[k, 0]), float(positions[k, 1]))
             legs[rid] = Leg(goal, goal_local, self.local_position(rid), now, now)
+            done_s = self._done_for_send.pop(rid, None)
+            if done_s is not None and now >= done_s:
+                self.waited_to_send_s += now - done_s
             if self.asynchronous:
                 self.schedule.start(rid, goal_local)
             flown = self._legs_flown.get(rid, 0)
@@ -556,7 +563,7 @@ class MavlinkFleet:
             [math.dist(legs[rid].start_local, p) for rid, p in zip(done, report_pos, strict=True)]
         )
         for rid in done:
-            self._done_s[rid] = legs[rid].done_s
+            self._done_s[rid] = self._done_for_send[rid] = legs[rid].done_s
             leg = legs[rid]
             self.flying_s += leg.done_s - (leg.start_s if leg.confirmed_s is None else leg.confirmed_s)
         if dropped is None:
@@ -583,9 +590,16 @@ class MavlinkFleet:
 
     def hover_share(self) -> float | None:
         """Share of the vehicles' leg time spent done and waiting for the next target: from each
-        nest reading to the vehicle confirming its next target, over that plus confirmation to reading."""
+        nest reading to the vehicle confirming its next target, over that plus confirmation to
+        reading. An upper bound: the vehicle flies from the target's arrival, before it confirms."""
         total = self.flying_s + self.waited_s
         return None if total <= 0 else self.waited_s / total
+
+    def hover_share_until_sent(self) -> float | None:
+        """``hover_share`` to the vehicle's latest reported time when its next target went out:
+        a lower bound, short of the truth by the link and at most one telemetry interval."""
+        total = self.flying_s + self.waited_s
+        return None if total <= 0 else self.waited_to_send_s / total
 
     def _nest_position(self, rid: int, leg: Leg) -> tuple[float, float]:
         """Where the engine is told the nest is: the target the vehicle held within the arrival
