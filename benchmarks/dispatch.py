@@ -14,21 +14,16 @@ the same at the mission's own stop.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import time
 from statistics import median
 
 from stop_rule import MISSIONS, SCENARIOS  # the same scenarios as issue 15's benchmark
 
 from planner.experiments.layouts import random_layouts
-from planner.experiments.montecarlo import run_cells, summarise
+from planner.experiments.montecarlo import run_cells, summarise, with_dispatch
 from planner.mission import Mission, load_mission
 
 MODES = ("synchronous", "asynchronous")
-
-
-def dispatched(mission: Mission, mode: str) -> Mission:
-    return dataclasses.replace(mission, algorithm=dataclasses.replace(mission.algorithm, dispatch=mode))
 
 
 def main() -> None:
@@ -42,7 +37,7 @@ def main() -> None:
     scenarios: dict[str, Mission] = {name: load_mission(MISSIONS / f"{name}.toml") for name in SCENARIOS}
     for i, layout in enumerate(random_layouts(args.layouts, args.layout_seed)):
         scenarios[f"layout {i}: {layout.site.description}"] = layout
-    cells = {(name, mode): dispatched(m, mode) for name, m in scenarios.items() for mode in MODES}
+    cells = {(name, mode): with_dispatch(m, mode) for name, m in scenarios.items() for mode in MODES}
     start = time.perf_counter()
     found = run_cells(cells, args.trials, args.seed, args.jobs, stop_mode="requirement")
     stopped = run_cells(cells, args.trials, args.seed, args.jobs, stop_mode="mission")

@@ -1,13 +1,15 @@
 """Issue 15's acceptance for the evidence stop rule: strict success and overrun with ``--stop mission``.
 
     python benchmarks/stop_rule.py [--trials 100] [--seed 7] [--layouts 20] [--layout-seed 1515]
+                                   [--dispatch asynchronous]
 
 Runs every paper scenario and the small-swarm mission (missions/), then ``--layouts`` random layouts
 of a seed never used before, all by the missions' own stop rules (no ground truth), on one process
 pool. Prints per scenario: strict success with its 95% Wilson interval, the median search time at
 which the requirement was first met (found), at which the mission stopped, their median ratio
 (overrun; goal <= 1.3), and the median time the coverage took (covered). Where covered >= found,
-the stop waited for the coverage, not for the sources.
+the stop waited for the coverage, not for the sources. ``--dispatch`` flies every scenario with that
+dispatch (default: each mission's own; the paper scenarios and the layouts are synchronous).
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ import time
 from pathlib import Path
 
 from planner.experiments.layouts import random_layouts
-from planner.experiments.montecarlo import run_cells, summarise
+from planner.experiments.montecarlo import run_cells, summarise, with_dispatch
 from planner.mission import Mission, load_mission
 
 MISSIONS = Path(__file__).resolve().parent.parent / "missions"
@@ -38,13 +40,17 @@ def main() -> None:
     parser.add_argument("--layouts", type=int, default=20)
     parser.add_argument("--layout-seed", type=int, default=1515)
     parser.add_argument("--jobs", type=int, default=2)
+    parser.add_argument("--dispatch", choices=("synchronous", "asynchronous"), default=None)
     args = parser.parse_args()
     cells: dict[str, Mission] = {name: load_mission(MISSIONS / f"{name}.toml") for name in SCENARIOS}
     for i, layout in enumerate(random_layouts(args.layouts, args.layout_seed)):
         cells[f"layout {i}: {layout.site.description}"] = layout
+    if args.dispatch is not None:
+        cells = {name: with_dispatch(m, args.dispatch) for name, m in cells.items()}
     start = time.perf_counter()
     results = run_cells(cells, args.trials, args.seed, args.jobs, stop_mode="mission")
-    print(f"{args.trials} trials per scenario, seed {args.seed}, layouts of seed {args.layout_seed}")
+    how = "" if args.dispatch is None else f", {args.dispatch} dispatch"
+    print(f"{args.trials} trials per scenario, seed {args.seed}, layouts of seed {args.layout_seed}{how}")
     columns = f"{'success':>8} {'95% CI':>13} {'found h':>8} {'stop h':>8} {'overrun':>8} {'covered h':>9}"
     print(f"{'scenario':58} {columns}")
     worst_rate, overruns = 1.0, []

@@ -68,6 +68,11 @@ def with_algorithm(mission: Mission, algorithm: str | None) -> Mission:
     return dataclasses.replace(mission, algorithm=dataclasses.replace(mission.algorithm, name=algorithm))
 
 
+def with_dispatch(mission: Mission, dispatch: str) -> Mission:
+    """The mission flown with ``dispatch`` ("synchronous" or "asynchronous")."""
+    return dataclasses.replace(mission, algorithm=dataclasses.replace(mission.algorithm, dispatch=dispatch))
+
+
 def trial_streams(seed: int, trial: int) -> tuple[np.random.Generator, np.random.Generator]:
     """The engine's and the world's generators for one trial (independent streams)."""
     engine_seq, world_seq = np.random.SeedSequence([seed, trial]).spawn(2)
