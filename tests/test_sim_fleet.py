@@ -11,6 +11,7 @@ import pytest
 
 from planner.engine import make_engine
 from planner.engine.cuckoo import Targets
+from planner.experiments.montecarlo import run_trial, with_dispatch
 from planner.fleets.sim import SimFleet
 from planner.loop import run_mission
 from planner.mission import load_mission
@@ -183,3 +184,69 @@ def test_the_time_stepped_world_is_seeded() -> None:
         np.testing.assert_array_equal(x.readings, y.readings)
         np.testing.assert_array_equal(x.path.positions, y.path.positions)
     assert not np.array_equal(a[-1].positions, c[-1].positions)
+
+
+def asynchronous(sensor=IDEAL, navigation=None, flight=DEFAULT_FLIGHT, seed=0, field=PLUME) -> SimFleet:
+    return SimFleet(
+        field,
+        sensor,
+        1.0,
+        np.random.default_rng(seed),
+        flight=flight,
+        navigation=navigation,
+        time_stepped=True,
+        asynchronous=True,
+    )
+
+
+@pytest.mark.parametrize("how", ["mean", "settled"])
+def test_one_robot_flies_the_same_legs_time_stepped_asynchronously_as_synchronously(how: str) -> None:
+    flight = Flight(dwell_s=2.0, samples_per_nest=3, nest_reading=how)
+    sync, free = fleet(MOX, GPS, flight=flight, seed=3), asynchronous(MOX, GPS, flight=flight, seed=3)
+    for g, points in enumerate(ROUTE):
+        a, b = sync.fly_to(targets(points[:1], g)), free.fly_to(targets(points[:1], g))
+        assert b.robot_ids == (1,) and b.dropped == ()
+        np.testing.assert_array_equal(a.positions, b.positions)
+        np.testing.assert_array_equal(a.readings, b.readings)
+        np.testing.assert_array_equal(a.distances, b.distances)
+        assert a.elapsed_s == b.elapsed_s == b.vehicle_s
+        np.testing.assert_array_equal(a.path.readings, b.path.readings)
+    assert sync.time_s == free.time_s
+
+
+def test_time_stepped_asynchronously_each_robot_is_reported_when_its_own_leg_is_done() -> None:
+    field = Clocked()  # reads 0.1 x the time: a reading tells when it was taken
+    f = asynchronous(field=field, flight=Flight(dwell_s=2.0, samples_per_nest=2, nest_reading="max"))
+    placed = f.fly_to(targets([[0.0, 0.0], [1.0, 0.0]]))
+    assert placed.robot_ids == (1, 2) and placed.elapsed_s == 2.0
+    short = f.fly_to(targets([[1.0, 0.0], [9.0, 0.0]], 1))  # 1 m and 8 m, then 2 s on station
+    assert short.robot_ids == (1,) and short.elapsed_s == 3.0
+    np.testing.assert_allclose(short.readings, [0.5])
+    for back_and_forth, done_s in (([[0.0, 0.0]], 8.0), ([[1.0, 0.0]], 11.0)):
+        report = f.fly_to(Targets(2, (1,), np.array(back_and_forth), True))
+        assert report.robot_ids == (1,) and f.time_s == done_s
+        np.testing.assert_allclose(report.readings, [0.1 * done_s])
+    last = f.fly_to(Targets(3, (1,), np.array([[30.0, 0.0]]), True))  # robot 1 far off: robot 2 is next
+    assert last.robot_ids == (2,) and last.elapsed_s == 1.0 and f.time_s == 12.0
+    np.testing.assert_allclose(last.readings, [1.2])
+    np.testing.assert_array_equal(last.positions, [[9.0, 0.0]])
+    np.testing.assert_array_equal(last.distances, [8.0])
+    assert len(last.path.readings) == 40  # its whole leg, 10 s at 4 Hz
+    np.testing.assert_allclose(np.diff(field.asked[1:]), 0.25)  # one clock, every tick asked once
+
+
+def test_a_lagging_sensor_mission_flies_asynchronously_and_repeats_with_its_seed() -> None:
+    mission = load_mission("missions/paper-4-sources.toml")
+    sim = dataclasses.replace(mission.simulation, sensor=MOX)
+    mission = with_dispatch(
+        dataclasses.replace(
+            mission, simulation=sim, stop=dataclasses.replace(mission.stop, max_generations=12)
+        ),
+        "asynchronous",
+    )
+    a, b = (run_trial(mission, seed=5, trial=0, stop_mode="mission") for _ in range(2))
+    assert a == b
+    assert a.generations == 12 and a.vehicle_time_h == a.search_time_h > 0
+    synchronous = run_trial(with_dispatch(mission, "synchronous"), seed=5, trial=0, stop_mode="mission")
+    # as many readings in less of the vehicles' time: no one waits for the slowest
+    assert synchronous.samples == a.samples and a.vehicle_time_h < 0.8 * synchronous.vehicle_time_h

@@ -8,7 +8,7 @@ robot flies its straight line and samples at the ground station's gas rate, all 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -36,6 +36,24 @@ class _Leg:
     origin: FloatArray
     goal: FloatArray
     distance: float
+
+
+@dataclass
+class _SteppedLeg:
+    """One robot's flight in the asynchronous time-stepped world, in ticks of the fleet's clock."""
+
+    start: int
+    """The tick it began at (its first sample is the next one)."""
+    origin: FloatArray
+    stop: FloatArray
+    """Where the robot really stops (its target, or within the arrival tolerance of it)."""
+    travel_s: float
+    done: int
+    """The tick of its last sample on station."""
+    distance: float
+    samples: list[tuple[FloatArray, FloatArray, NDArray[np.bool_]]] = field(default_factory=list)
+    """Its samples so far, a block per stretch the world was stepped: readings, reported
+    positions, and whether it was still flying."""
 
 
 class SimFleet:
@@ -76,17 +94,16 @@ class SimFleet:
         if time_stepped is None:
             time_stepped = not isinstance(field, Plume) or sensor.stateful or not self.navigation.ideal
         self.time_stepped = time_stepped
-        if asynchronous and time_stepped:
-            raise ValueError(
-                "asynchronous dispatch is simulated in the paper's ideal world only (a steady plume, "
-                'an ideal sensor, exact positions): use dispatch = "synchronous" for this world'
-            )
         self.asynchronous = asynchronous
         self.dt = 1.0 / sample_rate_hz
         self.station_s = station_s(self.flight, sample_rate_hz)
         """A leg's time on station in the ideal world's vehicle time: the dwell, or the samples'."""
         self._legs: dict[int, _Leg] = {}
         """Asynchronous: each robot in flight, and when it will be done."""
+        self._stepped: dict[int, _SteppedLeg] = {}
+        """Asynchronous and time-stepped: each robot's leg not yet reported."""
+        self._tick = 0
+        """Asynchronous and time-stepped: ticks of ``dt`` since the first flight began."""
         self.time_s = 0.0
         """Simulated seconds since the first flight began (the field's clock)."""
         self._ids: tuple[int, ...] = ()
@@ -115,6 +132,8 @@ class SimFleet:
         return np.array([known.get(rid, fallback[k]) for k, rid in enumerate(ids)]).reshape(-1, 2)
 
     def fly_to(self, targets: Targets) -> FlightReport:
+        if self.asynchronous and self.time_stepped:
+            return self._fly_stepped_asynchronous(targets)
         if self.asynchronous:
             return self._fly_asynchronous(targets)
         if self.time_stepped:
@@ -230,6 +249,79 @@ class SimFleet:
         elapsed = ticks * self.dt
         self.time_s += elapsed
         return FlightReport(ids, positions, nest, distances, elapsed, path=path, vehicle_s=elapsed)
+
+    def _fly_stepped_asynchronous(self, targets: Targets) -> FlightReport:
+        """Each robot flies, dwells and samples on its own leg, every robot in flight stepped
+        together tick by tick (sensor lag, GPS drift and a changing plume carry on between legs);
+        the report is of the robot(s) whose last sample on station comes first. A leg takes what it
+        takes in the synchronous time-stepped world; with one robot the two are the same run."""
+        ids = targets.robot_ids
+        goal = np.asarray(targets.positions, dtype=float).reshape(-1, 2)
+        stop = arrival_points(self.navigation, goal, self.flight.arrival_tolerance, self.rng)
+        if ids:
+            placed = stop if self.launch is None else np.broadcast_to(self.launch, stop.shape)
+            origin = np.array([self._here.get(rid, placed[k]) for k, rid in enumerate(ids)]).reshape(-1, 2)
+            self._rows(ids, origin)
+            distances = np.sqrt(((stop - origin) ** 2).sum(axis=1))
+            travel = distances / self.speed
+            _, done = self._schedule(travel)
+            for k, rid in enumerate(ids):
+                end = self._tick + int(done[k])
+                self._stepped[rid] = _SteppedLeg(
+                    self._tick, origin[k], stop[k], float(travel[k]), end, float(distances[k])
+                )
+        if not self._stepped:
+            return FlightReport((), np.empty((0, 2)), np.empty(0), np.empty(0), 0.0, dropped=())
+        flying = tuple(sorted(self._stepped))  # one order for the world's draws
+        legs = [self._stepped[rid] for rid in flying]
+        end = min(leg.done for leg in legs)
+        ticks = end - self._tick
+        times = self.dt * np.arange(1, ticks + 1)
+        start = np.array([leg.start for leg in legs])
+        origin = np.array([leg.origin for leg in legs])
+        stop = np.array([leg.stop for leg in legs])
+        travel = np.array([leg.travel_s for leg in legs])
+        since = self.dt * ((self._tick + np.arange(1, ticks + 1))[:, None] - start[None, :])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            frac = np.where(travel > 0, since / travel[None, :], 1.0)
+        moving = frac < 1.0
+        true = np.where(moving[..., None], origin[None] + (stop - origin)[None] * frac[..., None], stop[None])
+        readings, errors = self._sense(self._rows(flying, origin), self._concentrations(true, moving, times))
+        reported = true + errors
+        for j, leg in enumerate(legs):
+            leg.samples.append((readings[:, j], reported[:, j], moving[:, j]))
+        self._tick, self.time_s = end, end * self.dt
+        done_ids = tuple(rid for rid, leg in zip(flying, legs, strict=True) if leg.done == end)
+        nests, positions, path_ids, path_pos, path_read, flown = [], [], [], [], [], []
+        for rid in done_ids:
+            leg = self._stepped.pop(rid)
+            values = np.concatenate([b[0] for b in leg.samples])
+            where = np.concatenate([b[1] for b in leg.samples])
+            airborne = np.concatenate([b[2] for b in leg.samples])
+            if self.flight.nest_reading == "settled":
+                leg_times = self.dt * np.arange(1, len(values) + 1)
+                nests.append(settled_for(self.flight, values[None, :], leg_times, ~airborne[None, :])[0])
+            else:  # the last samples, latest first, as the synchronous world takes them
+                last = values[::-1][: self.flight.samples_per_nest]
+                nests.append(nest_reading(last[None, :], self.flight.nest_reading)[0])
+            positions.append(where[-1])
+            path_ids += [rid] * len(values)
+            path_pos.append(where)
+            path_read.append(values)
+            flown.append(leg.distance)
+            self._here[rid] = leg.stop
+        path = PathSamples(tuple(path_ids), np.concatenate(path_pos), np.concatenate(path_read))
+        elapsed = ticks * self.dt
+        return FlightReport(
+            done_ids,
+            np.array(positions).reshape(-1, 2),
+            np.array(nests, dtype=float),
+            np.array(flown),
+            elapsed,
+            path=path,
+            dropped=(),
+            vehicle_s=elapsed,
+        )
 
     def _concentrations(self, points: FloatArray, moving: NDArray[np.bool_], times: FloatArray) -> FloatArray:
         """True concentration at (K, N, 2) points. A steady plume is evaluated once per robot on
