@@ -1,6 +1,7 @@
 """How many vehicles one ground-station process drives with every generation's targets delivered.
 
     python benchmarks/gcs_capacity.py [--counts 50,100,150,200,250] [--generations 5] [--speedup 5]
+                                      [--profile FILE]
 
 For each count N: N sitl_mock vehicles in a child process (paper-4-sources' site), one ground
 station in this process. It connects, arms and launches all N, then flies ``--generations``
@@ -11,12 +12,22 @@ per generation (the ground station's own cost, whatever the mock's) and as a sha
 (issue 18's goal: 250 vehicles at speed-up 5 within 0.6 of a core), and the ground station's
 wall-clock latencies (planner/fleets/latency.py): from a generation's last nest reading to the
 next targets all sent, and from a target sent to its confirmation, p50 and p99.
+
+The share of a core is given twice: CPU seconds over wall seconds, and CPU seconds over the
+vehicles' own elapsed seconds (the fleet clock, planner/mavlink/clock.py) divided by the speed-up.
+The second is what the ground station costs per second of a fleet running at that speed-up, and
+does not grow when a loaded machine slows the mock down (the wall-based one does).
+
+``--profile FILE``: after the measured generations, one more flown under cProfile (this process
+only: the ground station), its statistics written to FILE and the top functions printed.
 """
 
 from __future__ import annotations
 
 import argparse
+import cProfile
 import dataclasses
+import pstats
 import statistics
 import tempfile
 import time
@@ -38,6 +49,7 @@ def main() -> None:
     parser.add_argument("--counts", default="50,100,150,200,250")
     parser.add_argument("--generations", type=int, default=5)
     parser.add_argument("--speedup", type=float, default=5.0)
+    parser.add_argument("--profile", type=Path, default=None, help="cProfile one extra generation to FILE")
     args = parser.parse_args()
     rng = np.random.default_rng(0)
     text = MISSION.read_text()
@@ -47,7 +59,7 @@ def main() -> None:
             path.write_text(text.replace("robots = 50", f"robots = {count}"))
             mission = load_mission(path)
             flight = dataclasses.replace(mission.flight, dwell_s=1.0, samples_per_nest=2)
-            walls, cpus, delivered = [], [], 0
+            walls, cpus, fleet_walls, delivered = [], [], [], 0
             try:
                 with mock_vehicles(str(path), mission, 1, args.speedup, timeout=120) as links:
                     fleet = MavlinkFleet(links, mission.site.origin, flight, mission.ground_station, 2.0)
@@ -57,28 +69,41 @@ def main() -> None:
                         ids = tuple(v.sysid for v in links)
                         for g in range(args.generations):
                             targets = Targets(g, ids, mission.area.uniform(rng, count) * 0.5 + 12.5)
+                            mark = fleet.clock.mark()
                             wall, cpu = time.monotonic(), time.process_time()
                             report = fleet.fly_to(targets)
                             walls.append(time.monotonic() - wall)
                             cpus.append(time.process_time() - cpu)
+                            fleet_walls.append(fleet.clock.since(mark, fleet.reachable) / args.speedup)
                             delivered += len(report.robot_ids) == count
+                        latency, counts = fleet.latency.summary(), dict(fleet.counts)
+                        if args.profile is not None:
+                            g = args.generations
+                            targets = Targets(g, ids, mission.area.uniform(rng, count) * 0.5 + 12.5)
+                            profiler = cProfile.Profile()
+                            profiler.runcall(fleet.fly_to, targets)
+                            profiler.dump_stats(str(args.profile))
                     finally:
                         fleet.close()
             except FleetError as exc:
                 print(f"{count} vehicles: could not fly ({exc})", flush=True)
                 continue
-            latency = fleet.latency.summary()
             think = percentiles(latency.get("report_to_targets", {}))
             confirm = percentiles(latency.get("target_to_confirmation", {}))
             wall, cpu = statistics.median(walls), statistics.median(cpus)
+            vehicle_wall = statistics.median(fleet_walls)
             print(
                 f"{count} vehicles: {delivered}/{args.generations} generations delivered to every vehicle, "
-                f"{fleet.counts['targets_confirmed']}/{fleet.counts['targets_sent']} targets confirmed; "
-                f"median {wall:.2f} s wall and {cpu:.2f} s ground-station CPU per generation "
-                f"({cpu / wall:.2f} of a core, speed-up {args.speedup:g}); last reading to next targets "
-                f"p50/p99 {think} ms, target to confirmation p50/p99 {confirm} ms",
+                f"{counts['targets_confirmed']}/{counts['targets_sent']} targets confirmed; "
+                f"median {wall:.2f} s wall ({vehicle_wall:.2f} s fleet clock / speed-up) and {cpu:.2f} s "
+                f"ground-station CPU per generation; share of a core {sum(cpus) / sum(fleet_walls):.2f} "
+                f"on the fleet clock, {sum(cpus) / sum(walls):.2f} on the wall (speed-up {args.speedup:g}); "
+                f"last reading to next targets p50/p99 {think} ms, target to confirmation p50/p99 "
+                f"{confirm} ms",
                 flush=True,
             )
+            if args.profile is not None:
+                pstats.Stats(str(args.profile)).sort_stats("tottime").print_stats(25)
 
 
 def percentiles(figures: dict) -> str:
