@@ -31,7 +31,7 @@ from planner.fleets.watchdog import mode_name as watchdog_mode_name
 from planner.mavlink import protocol
 from planner.mavlink.clock import FleetClock, Mark
 from planner.mavlink.forward import Forwarder, OperatorMessage
-from planner.mavlink.link import Link, wait_readable
+from planner.mavlink.link import Link, Poller
 from planner.mavlink.signing import SigningKey
 from planner.mavlink.vehicle import VehicleTracker
 from planner.mission.geo import GeoPoint, to_local
@@ -102,6 +102,9 @@ class MavlinkFleet:
         for sysid, link in self.links.items():
             if link.peer is not None:
                 link.peer.sysid = sysid
+        self._poller = Poller(self.links.values())
+        self._sysid_of = {id(link): sysid for sysid, link in self.links.items()}
+        self._order = {sysid: k for k, sysid in enumerate(self.links)}
         self.trackers = {s: VehicleTracker(s, flight.gas_message, flight.max_gas_reading) for s in self.links}
         self.clock = FleetClock(list(self.links))
         self.watchdog = Watchdog(self.trackers, self.clock, self.send, self.events, ground_station, speed_m_s)
@@ -221,7 +224,7 @@ class MavlinkFleet:
     def pump(self, timeout: float = POLL_WALL_S) -> None:
         """Read every link with data (waiting up to ``timeout``), heartbeat, and check every vehicle."""
         called = time.monotonic()
-        ready = set(map(id, wait_readable(self.links.values(), timeout)))
+        ready = set(map(id, self._poller.readable(timeout)))
         wall = time.monotonic()
         forward = self.forwarder.send if self.forwarder is not None else None
         heartbeats: set[int] = set()
@@ -234,10 +237,9 @@ class MavlinkFleet:
                     f"({_enum_name('MAV_RESULT', msg.result)}): {self.last_text(sysid)}"
                 )
         self._refusals.clear()
-        for sysid, link in self.links.items():
-            if id(link) not in ready:
-                continue
-            tracker = self.trackers[sysid]
+        sysid_of = self._sysid_of
+        for sysid in sorted((sysid_of[k] for k in ready), key=self._order.__getitem__):
+            link, tracker = self.links[sysid], self.trackers[sysid]
             for msg in link.receive():
                 if forward is not None:
                     forward(msg.get_msgbuf())
@@ -266,8 +268,7 @@ class MavlinkFleet:
             self._last_gcs_heartbeat = wall
             for link in self.links.values():
                 link.send(protocol.heartbeat())
-        unread = set(map(id, wait_readable(self.links.values(), 0.0)))
-        waiting = {sysid for sysid, link in self.links.items() if id(link) in unread}
+        waiting = {sysid_of[id(link)] for link in self._poller.readable(0.0)}
         done = time.monotonic()
         deaf = (done - wall) + (0.0 if self._last_read_done is None else called - self._last_read_done)
         self._last_read_done = done
@@ -493,21 +494,32 @@ class MavlinkFleet:
     def _stepper(self, legs: dict[int, Leg], marks: dict[int, Mark]) -> Callable[[], None]:
         """One look at every open leg: confirmations, arrivals, dwell, resends."""
 
+        stall_s = longest_leg_s(self.flight) + CLOCK_STALL_MARGIN_S
+        looked: dict[int, tuple[int, int]] = {}
+        """Per leg, (id of the leg, its vehicle's messages) when last stepped: a leg whose vehicle
+        said nothing since moves only by the fleet clock, i.e. only past ``stall_s``."""
+
         def step() -> None:
             reachable = self.reachable
             since: dict[int, float] = {}  # one reading per mark: every leg of a dispatch shares it
             taken = self.watchdog.taken
+            lost, retired = self.lost, self.retired
             for rid, leg in legs.items():
                 if rid in taken and leg.open:  # no re-sends: the operator has it
                     leg.given_up = "taken by the operator"
-                if rid in self.lost or rid in self.retired or not leg.open:
+                if rid in lost or rid in retired or not leg.open:
                     continue
                 mark = marks[rid]
                 fleet_s = since.get(id(mark))
                 if fleet_s is None:
                     fleet_s = since[id(mark)] = self.clock.since(mark, reachable)
+                tracker = self.trackers[rid]
+                heard = (id(leg), tracker.received)
+                if looked.get(rid) == heard and fleet_s <= stall_s:
+                    continue
+                looked[rid] = heard
                 was_confirmed, was_done = leg.confirmed, leg.done_s is not None
-                if leg.step(self.trackers[rid], fleet_s, self.flight, self.origin) is Step.RESEND:
+                if leg.step(tracker, fleet_s, self.flight, self.origin) is Step.RESEND:
                     self.counts["targets_resent"] += 1
                     self._send_target(rid, leg.goal)
                 if leg.done_s is not None and not was_done:
@@ -671,5 +683,7 @@ class MavlinkFleet:
             self._close_links()
 
     def _close_links(self) -> None:
+        if hasattr(self, "_poller"):
+            self._poller.close()
         for link in self.links.values():
             link.close()

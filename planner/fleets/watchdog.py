@@ -122,9 +122,13 @@ class Watchdog:
         """The fleet clock's mark when each vehicle's own time last moved (a stopped clock shows)."""
         self._streams_asked: dict[int, float] | None = None
         """Each vehicle's own time when its streams were last asked for again; None until connected."""
+        self._streams_looked: dict[int, int] = {}
+        """Each vehicle's messages (``received``) when its streams were last judged: with nothing
+        heard since and its clock not frozen, the verdict is the one it had then."""
 
     def connected(self) -> None:
         self._streams_asked = {}
+        self._streams_looked = {}
 
     def check(
         self, heartbeats: set[int], wall: float, waiting: set[int] | None = None, deaf_s: float = 0.0
@@ -313,11 +317,15 @@ class Watchdog:
         self._time_seen.update((s, self.trackers[s].time_s) for s in moving)
         reachable = [s for s in self.trackers if s not in self.lost]
         still = self._times.moved(reachable)
+        looked = self._streams_looked
         for sysid, t in self.trackers.items():
             if sysid in self.lost or t.time_s is None:
                 continue
-            now = t.time_s
             frozen = still.get(sysid, 0.0) > STREAM_STALE_S
+            if not frozen and looked.get(sysid) == t.received:
+                continue
+            looked[sysid] = t.received
+            now = t.time_s
             wanted = ["GLOBAL_POSITION_INT", "SYS_STATUS"]
             if t.guided and t.armed:
                 wanted.append("POSITION_TARGET_GLOBAL_INT")

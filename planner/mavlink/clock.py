@@ -83,23 +83,44 @@ class FleetClock:
 
 class MarkTable:
     """A mark per vehicle: how far the fleet clock moved since each vehicle's own mark, vectorised
-    (the watchdog asks it for every vehicle after every read of the links)."""
+    (the watchdog asks it for every vehicle after every read of the links).
+
+    The vehicles noted together share one mark, so it is kept once: a poll measures the marks still
+    in use (a few dozen: the polls of the last heartbeat interval) rather than one per vehicle."""
 
     def __init__(self, clock: FleetClock) -> None:
         self.clock = clock
         n = len(clock._index)
-        self._rows = np.zeros((n, n))
+        self._marks: dict[int, np.ndarray] = {}
+        """The fleet's progress at each note still some vehicle's mark, by the note's number."""
+        self._mark_of = np.full(n, -1)
+        """The number of each vehicle's mark (-1: never noted)."""
+        self._notes = 0
         self.noted = np.zeros(n, dtype=bool)
 
     def note(self, sysids: Iterable[int]) -> None:
         rows = self.clock.columns(sysids)
-        self._rows[rows] = self.clock._progress
+        if not rows:
+            return
+        self._marks[self._notes] = self.clock._progress.copy()
+        self._mark_of[rows] = self._notes
+        self._notes += 1
         self.noted[rows] = True
 
     def moved(self, among: Iterable[int]) -> dict[int, float]:
         """For every noted vehicle, how far the clocks of ``among`` moved since its mark."""
-        moved = _robust_max((self.clock._progress[None, :] - self._rows)[:, self.clock.columns(among)])
-        return {s: float(moved[k]) for s, k in self.clock._index.items() if self.noted[k]}
+        noted = np.flatnonzero(self.noted)
+        if noted.size == 0:
+            return {}
+        used, which = np.unique(self._mark_of[noted], return_inverse=True)
+        live = used.tolist()
+        if len(self._marks) > len(live):
+            self._marks = {k: self._marks[k] for k in live}
+        marks = np.stack([self._marks[k] for k in live])
+        columns = self.clock.columns(among)
+        per_mark = _robust_max((self.clock._progress[None, :] - marks)[:, columns])
+        sysids = list(self.clock._index)
+        return {sysids[k]: float(v) for k, v in zip(noted.tolist(), per_mark[which].tolist(), strict=True)}
 
 
 def _robust_max(moves: np.ndarray) -> np.ndarray:

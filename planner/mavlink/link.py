@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import contextlib
 import select
+import selectors
+import sys
 import time
 from collections.abc import Callable, Iterable
 
@@ -133,12 +135,9 @@ class Link:
             return None
         if self.conn.first_byte:
             self.conn.auto_mavlink_version(data)
-        parser = self.conn.mav
-        msgs = parser.parse_buffer(data) or []
-        if parser.buf_len() > 0:
+        msgs, used = split_datagram(self.conn.mav, data)
+        if used < len(data):
             self.bad += 1
-            parser.buf, parser.buf_index = bytearray(), 0
-            parser.expected_length = mav.HEADER_LEN_V1 + 2
         return msgs
 
     def fileno(self) -> int | None:
@@ -148,6 +147,84 @@ class Link:
     def close(self) -> None:
         with contextlib.suppress(OSError):
             self.conn.close()
+
+
+def split_datagram(parser: mav.MAVLink, data: bytes) -> tuple[list[Message], int]:
+    """The frames of one datagram as pymavlink's robust parser returns them (a run of bytes that
+    starts no frame as one BAD_DATA, a frame that fails ``decode`` as BAD_DATA), and how many bytes
+    they used: the rest is a cut-off frame. Frames are cut by their header and handed to the
+    parser's own ``decode`` (CRC, signature, payload), skipping its byte-stream buffering, which
+    cost as much again as decoding."""
+    dialect = sys.modules[type(parser).__module__]
+    v1, v2 = dialect.PROTOCOL_MARKER_V1, dialect.PROTOCOL_MARKER_V2
+    signed = dialect.MAVLINK_IFLAG_SIGNED
+    bad_data, error = dialect.MAVLink_bad_data, dialect.MAVError
+    decode = parser.decode
+    out: list[Message] = []
+    i, n = 0, len(data)
+    while i < n:
+        magic = data[i]
+        if magic != v1 and magic != v2:
+            j = i + 1
+            while j < n and data[j] != v1 and data[j] != v2:
+                j += 1
+            out.append(bad_data(bytearray(data[i:j]), "Bad prefix"))
+            parser.total_receive_errors += 1
+            i = j
+            continue
+        if n - i < 3:
+            break
+        flags = data[i + 2]
+        if magic == v2:
+            end = (
+                i
+                + data[i + 1]
+                + dialect.HEADER_LEN_V2
+                + 2
+                + (dialect.MAVLINK_SIGNATURE_BLOCK_LEN if flags & signed else 0)
+            )
+        else:
+            end = i + data[i + 1] + dialect.HEADER_LEN_V1 + 2
+        if end > n:
+            break
+        frame = bytearray(data[i:end])
+        i = end
+        try:
+            if magic == v2 and flags & ~signed:
+                raise error(f"invalid incompat_flags 0x{flags:x} 0x{magic:x} {len(frame)}")
+            out.append(decode(frame))
+        except error as reason:
+            out.append(bad_data(frame, reason.message))
+            parser.total_receive_errors += 1
+    parser.total_bytes_received += n
+    parser.total_packets_received += len(out)
+    return out, i
+
+
+class Poller:
+    """The links of a fleet registered once with the operating system's readiness API (epoll on
+    Linux), so that a poll costs in the links that have data rather than in all of them; with any
+    link other than UDP, ``wait_readable`` itself."""
+
+    def __init__(self, links: Iterable[Link]) -> None:
+        self.links = list(links)
+        self._selector: selectors.BaseSelector | None = None
+        if all(link.udp and link.fileno() is not None for link in self.links):
+            self._selector = selectors.DefaultSelector()
+            for link in self.links:
+                self._selector.register(link.fileno(), selectors.EVENT_READ, link)
+
+    def readable(self, timeout: float) -> list[Link]:
+        """What ``wait_readable(links, timeout)`` returns, in any order."""
+        if self._selector is None:
+            return wait_readable(self.links, timeout)
+        if not self.links:
+            return []
+        return [key.data for key, _ in self._selector.select(timeout)]
+
+    def close(self) -> None:
+        if self._selector is not None:
+            self._selector.close()
 
 
 def wait_readable(links: Iterable[Link], timeout: float) -> list[Link]:
