@@ -103,6 +103,8 @@ class MavlinkFleet:
             if link.peer is not None:
                 link.peer.sysid = sysid
         self._poller = Poller(self.links.values())
+        self._heard_since_step: set[int] = set()
+        """Vehicles read since a generation's legs were last stepped (``_stepper``)."""
         self._sysid_of = {id(link): sysid for sysid, link in self.links.items()}
         self._order = {sysid: k for k, sysid in enumerate(self.links)}
         self.trackers = {s: VehicleTracker(s, flight.gas_message, flight.max_gas_reading) for s in self.links}
@@ -228,6 +230,7 @@ class MavlinkFleet:
         wall = time.monotonic()
         forward = self.forwarder.send if self.forwarder is not None else None
         heartbeats: set[int] = set()
+        heard = self._heard_since_step
         # A refusal is reported one poll later, with the reason the autopilot sent by then:
         # ArduPilot's STATUSTEXT may follow its COMMAND_ACK in a later datagram.
         for sysid, refusals in self._refusals.items():
@@ -262,6 +265,7 @@ class MavlinkFleet:
             if tracker.time_s is not None:
                 self.clock.report(sysid, tracker.time_s, wall)
             self._note_flight(sysid, tracker)
+            heard.add(sysid)
         if self.forwarder is not None:
             self._relay_operator(self.forwarder.receive())
         if wall - self._last_gcs_heartbeat >= 1.0:
@@ -495,15 +499,18 @@ class MavlinkFleet:
         """One look at every open leg: confirmations, arrivals, dwell, resends."""
 
         stall_s = longest_leg_s(self.flight) + CLOCK_STALL_MARGIN_S
-        looked: dict[int, tuple[int, int]] = {}
-        """Per leg, (id of the leg, its vehicle's messages) when last stepped: a leg whose vehicle
-        said nothing since moves only by the fleet clock, i.e. only past ``stall_s``."""
+        first = True
 
         def step() -> None:
+            """A leg whose vehicle was not read since the last step has the same tracker to go on:
+            only the fleet clock moved it, and that matters only past ``stall_s``."""
+            nonlocal first
             reachable = self.reachable
             since: dict[int, float] = {}  # one reading per mark: every leg of a dispatch shares it
             taken = self.watchdog.taken
             lost, retired = self.lost, self.retired
+            heard, self._heard_since_step = self._heard_since_step, set()
+            every, first = first, False
             for rid, leg in legs.items():
                 if rid in taken and leg.open:  # no re-sends: the operator has it
                     leg.given_up = "taken by the operator"
@@ -513,11 +520,9 @@ class MavlinkFleet:
                 fleet_s = since.get(id(mark))
                 if fleet_s is None:
                     fleet_s = since[id(mark)] = self.clock.since(mark, reachable)
-                tracker = self.trackers[rid]
-                heard = (id(leg), tracker.received)
-                if looked.get(rid) == heard and fleet_s <= stall_s:
+                if not every and rid not in heard and fleet_s <= stall_s:
                     continue
-                looked[rid] = heard
+                tracker = self.trackers[rid]
                 was_confirmed, was_done = leg.confirmed, leg.done_s is not None
                 if leg.step(tracker, fleet_s, self.flight, self.origin) is Step.RESEND:
                     self.counts["targets_resent"] += 1
