@@ -230,7 +230,7 @@ class MavlinkFleet:
         wall = time.monotonic()
         forward = self.forwarder.send if self.forwarder is not None else None
         heartbeats: set[int] = set()
-        heard = self._heard_since_step
+        read: set[int] = set()
         # A refusal is reported one poll later, with the reason the autopilot sent by then:
         # ArduPilot's STATUSTEXT may follow its COMMAND_ACK in a later datagram.
         for sysid, refusals in self._refusals.items():
@@ -265,7 +265,8 @@ class MavlinkFleet:
             if tracker.time_s is not None:
                 self.clock.report(sysid, tracker.time_s, wall)
             self._note_flight(sysid, tracker)
-            heard.add(sysid)
+            read.add(sysid)
+        self._heard_since_step |= read
         if self.forwarder is not None:
             self._relay_operator(self.forwarder.receive())
         if wall - self._last_gcs_heartbeat >= 1.0:
@@ -276,7 +277,7 @@ class MavlinkFleet:
         done = time.monotonic()
         deaf = (done - wall) + (0.0 if self._last_read_done is None else called - self._last_read_done)
         self._last_read_done = done
-        self.watchdog.check(heartbeats, wall, waiting, deaf)
+        self.watchdog.check(heartbeats, wall, waiting, deaf, heard=read)
 
     def _relay_operator(self, msgs: list[OperatorMessage]) -> None:
         """Each operator frame to the vehicle it names; target 0 or none to every vehicle (MAVProxy

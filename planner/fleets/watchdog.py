@@ -122,6 +122,7 @@ class Watchdog:
         """The fleet clock's mark when each vehicle's own time last moved (a stopped clock shows)."""
         self._streams_asked: dict[int, float] | None = None
         """Each vehicle's own time when its streams were last asked for again; None until connected."""
+        self._order = {s: k for k, s in enumerate(trackers)}
         self._streams_looked: dict[int, int] = {}
         """Each vehicle's messages (``received``) when its streams were last judged: with nothing
         heard since and its clock not frozen, the verdict is the one it had then."""
@@ -131,11 +132,17 @@ class Watchdog:
         self._streams_looked = {}
 
     def check(
-        self, heartbeats: set[int], wall: float, waiting: set[int] | None = None, deaf_s: float = 0.0
+        self,
+        heartbeats: set[int],
+        wall: float,
+        waiting: set[int] | None = None,
+        deaf_s: float = 0.0,
+        heard: set[int] | None = None,
     ) -> None:
         """After a pump in which ``heartbeats`` came from these vehicles; ``waiting``: vehicles whose
         frames wait unread on their links (read next pump), which are not silent whatever the clocks
-        say; ``deaf_s``: wall time since the ground station last finished reading its links."""
+        say; ``deaf_s``: wall time since the ground station last finished reading its links;
+        ``heard``: the vehicles read since the last check (None: any may have been)."""
         self._heartbeats.note(heartbeats)
         if deaf_s > DEAF_WALL_S:
             self.deaf_spells += 1
@@ -145,7 +152,7 @@ class Watchdog:
         self._check_lost(wall, waiting or set())
         self._check_operator()
         self._check_retiring()
-        self._keep_streams()
+        self._keep_streams(heard)
 
     def _check_lost(self, wall: float, waiting: set[int]) -> None:
         """A ground station held up mid-read (a full log pipe, a starved CPU) reads the links it
@@ -302,26 +309,33 @@ class Watchdog:
         fell, flown = t.battery_first - t.battery_remaining, (t.time_s or 0.0) - t.takeoff_s
         return fell / flown if fell >= 5 and flown > 0 else None
 
-    def _keep_streams(self) -> None:
+    def _keep_streams(self, heard: set[int] | None = None) -> None:
         """Ask again for the streams of a vehicle that is heard but stopped sending one of them.
 
         Measured on the vehicle's own clock; when every stream that carries its time stopped (its
-        clock stands still while the others' move), that counts as stale too."""
+        clock stands still while the others' move), that counts as stale too. A vehicle not heard
+        since it was last judged, whose clock is not frozen, has the verdict it had then."""
         if self._streams_asked is None:
             return
         asked = self._streams_asked
+        trackers = self.trackers
+        looking = trackers if heard is None else [s for s in heard if s in trackers]
         moving = [
-            s for s, t in self.trackers.items() if t.time_s is not None and self._time_seen.get(s) != t.time_s
+            s for s in looking if (now := trackers[s].time_s) is not None and self._time_seen.get(s) != now
         ]
         self._times.note(moving)
-        self._time_seen.update((s, self.trackers[s].time_s) for s in moving)
-        reachable = [s for s in self.trackers if s not in self.lost]
+        self._time_seen.update((s, trackers[s].time_s) for s in moving)
+        reachable = [s for s in trackers if s not in self.lost]
         still = self._times.moved(reachable)
+        frozen_ids = {s for s, v in still.items() if v > STREAM_STALE_S}
+        if heard is not None:
+            looking = sorted(frozen_ids.union(looking), key=self._order.__getitem__)
         looked = self._streams_looked
-        for sysid, t in self.trackers.items():
+        for sysid in looking:
+            t = trackers[sysid]
             if sysid in self.lost or t.time_s is None:
                 continue
-            frozen = still.get(sysid, 0.0) > STREAM_STALE_S
+            frozen = sysid in frozen_ids
             if not frozen and looked.get(sysid) == t.received:
                 continue
             looked[sysid] = t.received
