@@ -124,12 +124,15 @@ class Watchdog:
         """Each vehicle's own time when its streams were last asked for again; None until connected."""
         self._order = {s: k for k, s in enumerate(trackers)}
         self._streams_looked: dict[int, int] = {}
+        self._streams_unseen = True
+        """No look at every vehicle yet since connecting: the next one looks at all of them."""
         """Each vehicle's messages (``received``) when its streams were last judged: with nothing
         heard since and its clock not frozen, the verdict is the one it had then."""
 
     def connected(self) -> None:
         self._streams_asked = {}
         self._streams_looked = {}
+        self._streams_unseen = True
 
     def check(
         self,
@@ -319,6 +322,8 @@ class Watchdog:
             return
         asked = self._streams_asked
         trackers = self.trackers
+        if self._streams_unseen:
+            heard, self._streams_unseen = None, False
         looking = trackers if heard is None else [s for s in heard if s in trackers]
         moving = [
             s for s in looking if (now := trackers[s].time_s) is not None and self._time_seen.get(s) != now
