@@ -8,7 +8,7 @@ import numpy as np
 from pymavlink.dialects.v20 import all as DIALECT
 
 from planner.mavlink.clock import FleetClock
-from planner.mavlink.link import split_datagram
+from planner.mavlink.frames import split_datagram
 
 
 def parser(key: bytes | None = None) -> DIALECT.MAVLink:
@@ -53,10 +53,38 @@ def mutate(rng: np.random.Generator, data: bytes) -> bytes:
     return bytes(b)
 
 
-def reference(p: DIALECT.MAVLink, data: bytes) -> tuple[list[tuple[str, bytes]], int]:
+def raw_frame(rng: np.random.Generator, msg_id: int) -> bytes:
+    """An unsigned MAVLink 2 frame of ``msg_id`` with a random payload (random length: MAVLink 2
+    trims trailing zeros, so a short payload is valid), its CRC right."""
+    cls = DIALECT.mavlink_map[msg_id]
+    payload = rng.integers(0, 256, int(rng.integers(1, cls.unpacker.size + 1))).astype(np.uint8).tobytes()
+    header = bytes([len(payload), 0, 0, int(rng.integers(256)), 7, 1]) + msg_id.to_bytes(3, "little")
+    crc = DIALECT.x25crc(header + payload + bytes([cls.crc_extra])).crc
+    return b"\xfd" + header + payload + crc.to_bytes(2, "little")
+
+
+def summary(m: DIALECT.MAVLink_message) -> tuple:
+    """Everything a decoded message carries."""
+    if m.get_type() == "BAD_DATA":
+        return ("BAD_DATA", bytes(m.get_msgbuf()), m.reason)
+    h = m.get_header()
+    return (
+        type(m),
+        str(m.to_dict()),
+        bytes(m.get_msgbuf()),
+        None if m.get_payload() is None else bytes(m.get_payload()),
+        m.get_crc(),
+        m.get_signed(),
+        m.get_link_id(),
+        m.get_fieldnames(),
+        (h.msgId, h.incompat_flags, h.compat_flags, h.mlen, h.seq, h.srcSystem, h.srcComponent),
+    )
+
+
+def reference(p: DIALECT.MAVLink, data: bytes) -> tuple[list[tuple], int]:
     msgs = p.parse_buffer(data) or []
     left = p.buf_len()
-    return [(m.get_type(), bytes(m.get_msgbuf())) for m in msgs], len(data) - left
+    return [summary(m) for m in msgs], len(data) - left
 
 
 def test_split_datagram_matches_pymavlinks_parser() -> None:
@@ -69,8 +97,7 @@ def test_split_datagram_matches_pymavlinks_parser() -> None:
             data = mutate(rng, data)
         ours, theirs = parser(key if signed else None), parser(key if signed else None)
         msgs, used = split_datagram(ours, data)
-        got = [(m.get_type(), bytes(m.get_msgbuf())) for m in msgs]
-        assert (got, used) == reference(theirs, data), (trial, data.hex())
+        assert ([summary(m) for m in msgs], used) == reference(theirs, data), (trial, data.hex())
         assert ours.signing.goodsig_count == theirs.signing.goodsig_count
         assert ours.signing.reject_count == theirs.signing.reject_count
 
@@ -91,3 +118,15 @@ def test_a_mark_table_measures_each_vehicle_from_its_own_mark() -> None:
     assert table.moved([1, 2, 3, 4]) == {1: 2.0, 2: 3.0}
     table.note([3])
     assert table.moved([1, 2, 3, 4]) == {1: 2.0, 2: 3.0, 3: 0.0}
+
+
+def test_every_message_type_decodes_as_pymavlink_decodes_it() -> None:
+    """Random payloads of every message type the dialect knows (arrays, strings, extensions, short
+    payloads), intact and with one bit flipped."""
+    rng = np.random.default_rng(250)
+    for msg_id in sorted(DIALECT.mavlink_map):
+        for _ in range(4):
+            data = raw_frame(rng, msg_id)
+            for datagram in (data, mutate(rng, data)):
+                msgs, used = split_datagram(parser(), datagram)
+                assert ([summary(m) for m in msgs], used) == reference(parser(), datagram), msg_id

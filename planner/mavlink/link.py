@@ -5,15 +5,15 @@ from __future__ import annotations
 import contextlib
 import select
 import selectors
-import sys
 import time
 from collections.abc import Callable, Iterable
 
 from pymavlink import mavutil
 
 from planner.mavlink import signing
+from planner.mavlink.frames import split_datagram
 from planner.mavlink.peer import pin_peer
-from planner.mavlink.protocol import GCS_COMPONENT, Message, mav
+from planner.mavlink.protocol import GCS_COMPONENT, Message
 from planner.mavlink.signing import SigningKey
 
 MAX_MESSAGES_PER_POLL = 500
@@ -147,58 +147,6 @@ class Link:
     def close(self) -> None:
         with contextlib.suppress(OSError):
             self.conn.close()
-
-
-def split_datagram(parser: mav.MAVLink, data: bytes) -> tuple[list[Message], int]:
-    """The frames of one datagram as pymavlink's robust parser returns them (a run of bytes that
-    starts no frame as one BAD_DATA, a frame that fails ``decode`` as BAD_DATA), and how many bytes
-    they used: the rest is a cut-off frame. Frames are cut by their header and handed to the
-    parser's own ``decode`` (CRC, signature, payload), skipping its byte-stream buffering, which
-    cost as much again as decoding."""
-    dialect = sys.modules[type(parser).__module__]
-    v1, v2 = dialect.PROTOCOL_MARKER_V1, dialect.PROTOCOL_MARKER_V2
-    signed = dialect.MAVLINK_IFLAG_SIGNED
-    bad_data, error = dialect.MAVLink_bad_data, dialect.MAVError
-    decode = parser.decode
-    out: list[Message] = []
-    i, n = 0, len(data)
-    while i < n:
-        magic = data[i]
-        if magic != v1 and magic != v2:
-            j = i + 1
-            while j < n and data[j] != v1 and data[j] != v2:
-                j += 1
-            out.append(bad_data(bytearray(data[i:j]), "Bad prefix"))
-            parser.total_receive_errors += 1
-            i = j
-            continue
-        if n - i < 3:
-            break
-        flags = data[i + 2]
-        if magic == v2:
-            end = (
-                i
-                + data[i + 1]
-                + dialect.HEADER_LEN_V2
-                + 2
-                + (dialect.MAVLINK_SIGNATURE_BLOCK_LEN if flags & signed else 0)
-            )
-        else:
-            end = i + data[i + 1] + dialect.HEADER_LEN_V1 + 2
-        if end > n:
-            break
-        frame = bytearray(data[i:end])
-        i = end
-        try:
-            if magic == v2 and flags & ~signed:
-                raise error(f"invalid incompat_flags 0x{flags:x} 0x{magic:x} {len(frame)}")
-            out.append(decode(frame))
-        except error as reason:
-            out.append(bad_data(frame, reason.message))
-            parser.total_receive_errors += 1
-    parser.total_bytes_received += n
-    parser.total_packets_received += len(out)
-    return out, i
 
 
 class Poller:
