@@ -37,7 +37,7 @@ import numpy as np
 
 from planner.engine import Targets
 from planner.field import mock_vehicles
-from planner.fleets.mavlink import FleetError, MavlinkFleet
+from planner.fleets.mavlink import POLL_WALL_S, FleetError, MavlinkFleet
 from planner.mission import load_mission
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -60,6 +60,7 @@ def main() -> None:
             mission = load_mission(path)
             flight = dataclasses.replace(mission.flight, dwell_s=1.0, samples_per_nest=2)
             walls, cpus, fleet_walls, delivered = [], [], [], 0
+            per_poll: list[tuple[int, int]] = []
             try:
                 with mock_vehicles(str(path), mission, 1, args.speedup, timeout=120) as links:
                     fleet = MavlinkFleet(links, mission.site.origin, flight, mission.ground_station, 2.0)
@@ -67,15 +68,18 @@ def main() -> None:
                         fleet.connect()
                         fleet.prepare()
                         ids = tuple(v.sysid for v in links)
+                        polls = count_polls(fleet)
                         for g in range(args.generations):
                             targets = Targets(g, ids, mission.area.uniform(rng, count) * 0.5 + 12.5)
-                            mark = fleet.clock.mark()
+                            mark, frames = fleet.clock.mark(), fleet.counters()["frames_received"]
+                            polls[0] = 0
                             wall, cpu = time.monotonic(), time.process_time()
                             report = fleet.fly_to(targets)
                             walls.append(time.monotonic() - wall)
                             cpus.append(time.process_time() - cpu)
                             fleet_walls.append(fleet.clock.since(mark, fleet.reachable) / args.speedup)
                             delivered += len(report.robot_ids) == count
+                            per_poll.append((polls[0], fleet.counters()["frames_received"] - frames))
                         latency, counts = fleet.latency.summary(), dict(fleet.counts)
                         if args.profile is not None:
                             g = args.generations
@@ -99,11 +103,25 @@ def main() -> None:
                 f"ground-station CPU per generation; share of a core {sum(cpus) / sum(fleet_walls):.2f} "
                 f"on the fleet clock, {sum(cpus) / sum(walls):.2f} on the wall (speed-up {args.speedup:g}); "
                 f"last reading to next targets p50/p99 {think} ms, target to confirmation p50/p99 "
-                f"{confirm} ms",
+                f"{confirm} ms; median {statistics.median(p for p, _ in per_poll):.0f} polls and "
+                f"{statistics.median(f for _, f in per_poll):.0f} frames per generation",
                 flush=True,
             )
             if args.profile is not None:
                 pstats.Stats(str(args.profile)).sort_stats("tottime").print_stats(25)
+
+
+def count_polls(fleet: MavlinkFleet) -> list[int]:
+    """A counter of the fleet's polls of its links (``pump``), reset by the caller per generation."""
+    polls = [0]
+    pump = fleet.pump
+
+    def counted(timeout: float = POLL_WALL_S) -> None:
+        polls[0] += 1
+        pump(timeout)
+
+    fleet.pump = counted  # type: ignore[method-assign]
+    return polls
 
 
 def percentiles(figures: dict) -> str:

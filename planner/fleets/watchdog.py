@@ -161,13 +161,17 @@ class Watchdog:
         """A ground station held up mid-read (a full log pipe, a starved CPU) reads the links it
         reaches first far ahead of the rest; a vehicle whose frames wait unread is never lost."""
         timeout = self.gs.heartbeat_timeout_s
-        reachable = [s for s in self.trackers if s not in self.lost]
+        lost, trackers, heard_wall = self.lost, self.trackers, self._heard_wall
+        wall_cap = WALL_SILENCE_FACTOR * timeout
+        reachable = [s for s in trackers if s not in lost]
         for sysid, quiet_fleet in self._heartbeats.moved(reachable).items():
-            t = self.trackers[sysid]
-            if t.last_heartbeat_wall is None or (sysid in waiting and sysid not in self.lost):
+            t = trackers[sysid]
+            if t.last_heartbeat_wall is None or (sysid in waiting and sysid not in lost):
                 continue
-            quiet_wall = wall - max(t.last_heartbeat_wall, self._heard_wall)
-            silent = quiet_fleet > timeout or quiet_wall > WALL_SILENCE_FACTOR * timeout
+            quiet_wall = wall - max(t.last_heartbeat_wall, heard_wall)
+            if quiet_fleet <= timeout and quiet_wall <= wall_cap and sysid not in lost:
+                continue  # heard, and not lost: nothing to do (the common case, kept cheap)
+            silent = quiet_fleet > timeout or quiet_wall > wall_cap
             if silent and sysid not in self.lost:
                 self.lost.add(sysid)
                 self.ever_lost.add(sysid)
@@ -253,9 +257,13 @@ class Watchdog:
                 self.send(sysid, protocol.set_mode(sysid, protocol.RTL))
         if self.homing_all:
             return
+        low, judged = self.gs.low_battery_percent, self._judged
         for sysid, t in self.trackers.items():
             if sysid in self.lost or sysid in self.retired or sysid in self.taken or not t.armed:
                 continue
+            left = t.battery_remaining
+            if left is None or (left > low and judged.get(sysid) == t.battery_reports):
+                continue  # what _battery_verdict answers at once: None
             battery = self._battery_verdict(sysid, t)
             if battery is not None:
                 reason, text = battery

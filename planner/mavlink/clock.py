@@ -36,6 +36,8 @@ class FleetClock:
         self._progress = np.zeros(len(sysids))
         """Seconds each vehicle's own clock has moved since first heard (reboots skipped)."""
         self._latest: list[float | None] = [None] * len(sysids)
+        self._columns_of: tuple[int, ...] | None = None
+        self._columns: list[int] = []
         self._start = self.mark()
         self._start_wall: float | None = None
         self._last_wall: float | None = None
@@ -59,7 +61,12 @@ class FleetClock:
         return self._progress.copy()
 
     def columns(self, among: Iterable[int]) -> list[int]:
-        return [self._index[s] for s in among if s in self._index]
+        """The columns of ``among`` (the last answer kept: each poll asks for the same vehicles)."""
+        key = tuple(among)
+        if key != self._columns_of:
+            self._columns = [self._index[s] for s in key if s in self._index]
+            self._columns_of = key
+        return self._columns
 
     def since(self, mark: Mark, among: Iterable[int]) -> float:
         """How far the clocks of ``among`` moved since ``mark``: the second largest of their moves
@@ -99,7 +106,8 @@ class MarkTable:
         self.noted = np.zeros(n, dtype=bool)
 
     def note(self, sysids: Iterable[int]) -> None:
-        rows = self.clock.columns(sysids)
+        index = self.clock._index
+        rows = [index[s] for s in sysids if s in index]
         if not rows:
             return
         self._marks[self._notes] = self.clock._progress.copy()
