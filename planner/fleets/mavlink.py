@@ -41,6 +41,13 @@ from planner.safety import Fence, encode_inside, make_safe
 __all__ = ["FleetError", "MavlinkFleet", "MostVehiclesLost"]
 
 POLL_WALL_S = 0.02
+POLL_EVERY_WALL_S = 0.01
+"""Polls of the links start at most this often (wall clock). Each poll looks at every vehicle (the
+watchdog, the legs); a large sped-up fleet has frames arriving every tenth of a millisecond, and
+polled as fast as they come, two thousand polls of a generation of 250 vehicles read two dozen
+frames each and cost over half the ground station's CPU (docs/ground-station.md, "Capacity").
+Nothing is timed by the poll: every duration is on the vehicles' clocks, stamped by their frames,
+so this only delays what the ground station sees by up to 10 ms, as a busy machine would."""
 MOST_LOST = 0.5
 """Losing the link to more than this fraction of the vehicles at once ends the mission (all home)."""
 WALL_CAP_FACTOR = 3.0
@@ -141,6 +148,7 @@ class MavlinkFleet:
         self._local: dict[int, tuple[tuple[float | None, ...], tuple[float, float]]] = {}
         self._last_gcs_heartbeat = -math.inf
         self._last_read_done: float | None = None
+        self._last_poll = -math.inf
         self.asynchronous = asynchronous
         self._legs: dict[int, Leg] = {}
         """Asynchronous: each vehicle's leg not yet reported (flying, or done and waiting its turn)."""
@@ -226,6 +234,10 @@ class MavlinkFleet:
     def pump(self, timeout: float = POLL_WALL_S) -> None:
         """Read every link with data (waiting up to ``timeout``), heartbeat, and check every vehicle."""
         called = time.monotonic()
+        rest = POLL_EVERY_WALL_S - (called - self._last_poll)
+        if rest > 0:
+            time.sleep(rest)
+        self._last_poll = time.monotonic()
         ready = set(map(id, self._poller.readable(timeout)))
         wall = time.monotonic()
         forward = self.forwarder.send if self.forwarder is not None else None
@@ -501,6 +513,11 @@ class MavlinkFleet:
 
         stall_s = longest_leg_s(self.flight) + CLOCK_STALL_MARGIN_S
         first = True
+        position = {rid: k for k, rid in enumerate(legs)}
+        by_mark: dict[int, tuple[Mark, list[int]]] = {}
+        for rid in legs:
+            if (leg_mark := marks.get(rid)) is not None:
+                by_mark.setdefault(id(leg_mark), (leg_mark, []))[1].append(rid)
 
         def step() -> None:
             """A leg whose vehicle was not read since the last step has the same tracker to go on:
@@ -510,19 +527,28 @@ class MavlinkFleet:
             since: dict[int, float] = {}  # one reading per mark: every leg of a dispatch shares it
             taken = self.watchdog.taken
             lost, retired = self.lost, self.retired
-            heard, self._heard_since_step = self._heard_since_step, set()
-            every, first = first, False
-            for rid, leg in legs.items():
-                if rid in taken and leg.open:  # no re-sends: the operator has it
+            for rid in taken:
+                leg = legs.get(rid)
+                if leg is not None and leg.open:  # no re-sends: the operator has it
                     leg.given_up = "taken by the operator"
+            heard, self._heard_since_step = self._heard_since_step, set()
+            if first:
+                first, todo = False, list(legs)
+            else:
+                due = {rid for rid in heard if rid in legs}
+                for key, (mark, rids) in by_mark.items():
+                    since[key] = fleet_s = self.clock.since(mark, reachable)
+                    if fleet_s > stall_s:
+                        due.update(rid for rid in rids if rid in legs)
+                todo = sorted(due, key=lambda rid: position.get(rid, math.inf))
+            for rid in todo:
+                leg = legs[rid]
                 if rid in lost or rid in retired or not leg.open:
                     continue
                 mark = marks[rid]
                 fleet_s = since.get(id(mark))
                 if fleet_s is None:
                     fleet_s = since[id(mark)] = self.clock.since(mark, reachable)
-                if not every and rid not in heard and fleet_s <= stall_s:
-                    continue
                 tracker = self.trackers[rid]
                 was_confirmed, was_done = leg.confirmed, leg.done_s is not None
                 if leg.step(tracker, fleet_s, self.flight, self.origin) is Step.RESEND:
