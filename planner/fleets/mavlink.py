@@ -111,6 +111,9 @@ class MavlinkFleet:
                 link.peer.sysid = sysid
         self._poller = Poller(self.links.values())
         self._heard_since_step: set[int] = set()
+        self._active: tuple[object, list[int]] = (None, [])
+        self._reachable: tuple[object, list[int]] = (None, [])
+        """``active`` and ``reachable`` for the sets they were made from (asked several times a poll)."""
         """Vehicles read since a generation's legs were last stepped (``_stepper``)."""
         self._sysid_of = {id(link): sysid for sysid, link in self.links.items()}
         self._order = {sysid: k for k, sysid in enumerate(self.links)}
@@ -200,12 +203,20 @@ class MavlinkFleet:
     @property
     def active(self) -> list[int]:
         w = self.watchdog
-        return [s for s in self.links if s not in w.lost and s not in w.retired and s not in w.taken]
+        key = (frozenset(w.lost), frozenset(w.retired), frozenset(w.taken))
+        if self._active[0] != key:
+            out = [s for s in self.links if s not in w.lost and s not in w.retired and s not in w.taken]
+            self._active = (key, out)
+        return list(self._active[1])
 
     @property
     def reachable(self) -> list[int]:
         """Vehicles still heard, in the search or on their way home."""
-        return [s for s in self.links if s not in self.lost]
+        lost = self.watchdog.lost
+        key = frozenset(lost)
+        if self._reachable[0] != key:
+            self._reachable = (key, [s for s in self.links if s not in lost])
+        return list(self._reachable[1])
 
     def achieved_speedup(self) -> float | None:
         """The vehicles' seconds per wall second over the mission so far (about 1 for real ones)."""

@@ -18,6 +18,8 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
+import numpy as np
+
 from planner.fleets.battery import ground_distance_m, percent_per_s, reserve
 from planner.fleets.leg import RESEND_S
 from planner.mavlink import protocol
@@ -123,6 +125,8 @@ class Watchdog:
         self._streams_asked: dict[int, float] | None = None
         """Each vehicle's own time when its streams were last asked for again; None until connected."""
         self._order = {s: k for k, s in enumerate(trackers)}
+        self._sysid_array = np.array(list(clock._index), dtype=int)
+        """The vehicles in the fleet clock's order, which its arrays are in."""
         self._streams_looked: dict[int, int] = {}
         self._streams_unseen = True
         """No look at every vehicle yet since connecting: the next one looks at all of them."""
@@ -164,7 +168,19 @@ class Watchdog:
         lost, trackers, heard_wall = self.lost, self.trackers, self._heard_wall
         wall_cap = WALL_SILENCE_FACTOR * timeout
         reachable = [s for s in trackers if s not in lost]
-        for sysid, quiet_fleet in self._heartbeats.moved(reachable).items():
+        quiet = self._heartbeats.moved_array(reachable)
+        table = self._heartbeats
+        # Only a vehicle lost, silent on the fleet clock, or possibly silent on the wall can change:
+        # the earliest heartbeat bounds every vehicle's wall silence.
+        heard = [w for t in trackers.values() if (w := t.last_heartbeat_wall) is not None]
+        look = quiet > timeout
+        if lost:
+            look |= np.isin(self._sysid_array, list(lost))
+        if heard and wall - max(min(heard), heard_wall) > wall_cap:
+            look[:] = True
+        look &= table.noted
+        sysids = self._sysid_array[look].tolist()
+        for sysid, quiet_fleet in zip(sysids, quiet[look].tolist(), strict=True):
             t = trackers[sysid]
             if t.last_heartbeat_wall is None or (sysid in waiting and sysid not in lost):
                 continue
@@ -339,8 +355,8 @@ class Watchdog:
         self._times.note(moving)
         self._time_seen.update((s, trackers[s].time_s) for s in moving)
         reachable = [s for s in trackers if s not in self.lost]
-        still = self._times.moved(reachable)
-        frozen_ids = {s for s, v in still.items() if v > STREAM_STALE_S}
+        still = self._times.moved_array(reachable)
+        frozen_ids = set(self._sysid_array[self._times.noted & (still > STREAM_STALE_S)].tolist())
         if heard is not None:
             looking = sorted(frozen_ids.union(looking), key=self._order.__getitem__)
         looked = self._streams_looked

@@ -117,18 +117,25 @@ class MarkTable:
 
     def moved(self, among: Iterable[int]) -> dict[int, float]:
         """For every noted vehicle, how far the clocks of ``among`` moved since its mark."""
+        moved = self.moved_array(among)
+        sysids = list(self.clock._index)
+        noted = np.flatnonzero(self.noted).tolist()
+        return {sysids[k]: v for k, v in zip(noted, moved[noted].tolist(), strict=True)}
+
+    def moved_array(self, among: Iterable[int]) -> np.ndarray:
+        """``moved`` as an array in the clock's order of vehicles (0 for those never noted)."""
+        out = np.zeros(len(self.noted))
         noted = np.flatnonzero(self.noted)
         if noted.size == 0:
-            return {}
+            return out
         used, which = np.unique(self._mark_of[noted], return_inverse=True)
         live = used.tolist()
         if len(self._marks) > len(live):
             self._marks = {k: self._marks[k] for k in live}
         marks = np.stack([self._marks[k] for k in live])
-        columns = self.clock.columns(among)
-        per_mark = _robust_max((self.clock._progress[None, :] - marks)[:, columns])
-        sysids = list(self.clock._index)
-        return {sysids[k]: float(v) for k, v in zip(noted.tolist(), per_mark[which].tolist(), strict=True)}
+        per_mark = _robust_max((self.clock._progress[None, :] - marks)[:, self.clock.columns(among)])
+        out[noted] = per_mark[which]
+        return out
 
 
 def _robust_max(moves: np.ndarray) -> np.ndarray:
