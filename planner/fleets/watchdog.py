@@ -128,6 +128,13 @@ class Watchdog:
         self._sysid_array = np.array(list(clock._index), dtype=int)
         """The vehicles in the fleet clock's order, which its arrays are in."""
         self._streams_looked: dict[int, int] = {}
+        self._flags_seen: tuple[bool, bool] | None = None
+        self._out_seen: tuple[frozenset[int], frozenset[int], frozenset[int]] = (
+            frozenset(),
+            frozenset(),
+            frozenset(),
+        )
+        """``searching``, ``homing_all`` and the vehicles lost, retired and taken at the last check."""
         self._streams_unseen = True
         """No look at every vehicle yet since connecting: the next one looks at all of them."""
         """Each vehicle's messages (``received``) when its streams were last judged: with nothing
@@ -157,9 +164,21 @@ class Watchdog:
             if deaf_s >= 2 * DEAF_WALL_S:
                 self.events(f"ground station held up {deaf_s:.1f} s without reading its links")
         self._check_lost(wall, waiting or set())
-        self._check_operator()
-        self._check_retiring()
+        flags = (self.searching, self.homing_all)
+        full = heard is None or flags != self._flags_seen
+        self._flags_seen = flags
+        self._check_operator(None if full else self._changed(heard))
+        self._check_retiring(None if full else self._changed(heard))
+        self._out_seen = (frozenset(self.lost), frozenset(self.retired), frozenset(self.taken))
         self._keep_streams(heard)
+
+    def _changed(self, heard: set[int]) -> list[int]:
+        """The vehicles whose verdicts (operator, battery) may differ from the last check's, in the
+        fleet's order: those read since, and those that went out of or back into the search. The
+        rest have the trackers and standing they were last judged on, and those verdicts acted on."""
+        lost, retired, taken = self._out_seen
+        moved = heard | (self.lost ^ lost) | (self.retired ^ retired) | (self.taken ^ taken)
+        return sorted((s for s in moved if s in self._order), key=self._order.__getitem__)
 
     def _check_lost(self, wall: float, waiting: set[int]) -> None:
         """A ground station held up mid-read (a full log pipe, a starved CPU) reads the links it
@@ -210,14 +229,15 @@ class Watchdog:
                 self.rejoined.add(sysid)
                 self.events(f"vehicle {sysid}: heard again, back in the search")
 
-    def _check_operator(self) -> None:
+    def _check_operator(self, among: list[int] | None = None) -> None:
         """A mode the planner did not command: the operator took the vehicle; GUIDED again while
         airborne: given back. While the fleet goes home the planner commands RTL, so RTL and LAND
-        are its own then."""
+        are its own then. ``among``: the vehicles to look at (None: all)."""
         if not self.searching:
             return
         own = (protocol.GUIDED, *RETIRING_MODES) if self.homing_all else (protocol.GUIDED,)
-        for sysid, t in self.trackers.items():
+        trackers = self.trackers
+        for sysid, t in trackers.items() if among is None else ((s, trackers[s]) for s in among):
             mode = t.custom_mode
             if sysid in self.lost or sysid in self.retired or mode is None:
                 continue
@@ -256,8 +276,9 @@ class Watchdog:
                 out.append(sysid)
         return out
 
-    def _check_retiring(self) -> None:
-        """Battery at its reserve or the hard floor: send it home, and it leaves the search."""
+    def _check_retiring(self, among: list[int] | None = None) -> None:
+        """Battery at its reserve or the hard floor: send it home, and it leaves the search.
+        ``among``: the vehicles whose battery to judge (None: all)."""
         for sysid, sent in self._sent_home.items():  # until the vehicle shows RTL (links lose packets)
             t = self.trackers[sysid]
             now = t.time_s or 0.0
@@ -273,8 +294,8 @@ class Watchdog:
                 self.send(sysid, protocol.set_mode(sysid, protocol.RTL))
         if self.homing_all:
             return
-        low, judged = self.gs.low_battery_percent, self._judged
-        for sysid, t in self.trackers.items():
+        low, judged, trackers = self.gs.low_battery_percent, self._judged, self.trackers
+        for sysid, t in trackers.items() if among is None else ((s, trackers[s]) for s in among):
             if sysid in self.lost or sysid in self.retired or sysid in self.taken or not t.armed:
                 continue
             left = t.battery_remaining

@@ -130,7 +130,7 @@ class Link:
         (fuzzing found a garbage datagram could keep the ground station deaf to a vehicle).
         pymavlink's per-connection bookkeeping (``post_message``) is skipped: nothing here reads it,
         and it was a fifth of the cost of a frame."""
-        data = self.conn.recv()
+        data = self.conn.recv() if self.peer is None else self.peer.datagram()
         if not data:
             return None
         if self.conn.first_byte:

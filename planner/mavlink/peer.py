@@ -57,6 +57,23 @@ class PeerPin:
             return data
         return ""
 
+    def datagram(self) -> bytes:
+        """The next datagram from the vehicle's address (b"" when none waits), for a reader that
+        never leaves bytes in pymavlink's parser (``Link``: ``frames.split_datagram``)."""
+        recvfrom, peer = self.conn.port.recvfrom, self.peer
+        for _ in range(MAX_SKIPPED_PER_READ):
+            try:
+                data, address = recvfrom(65535)
+            except (BlockingIOError, InterruptedError, ConnectionRefusedError):
+                return b""
+            address = address[:2]
+            if peer is not None and address != peer:
+                self.rejected += 1
+                continue
+            self.last_address = address
+            return data
+        return b""
+
     def _drop_partial(self) -> None:
         """Forget the unfinished frame the previous datagram ended with, before parsing the next one.
 
