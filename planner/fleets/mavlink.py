@@ -41,13 +41,14 @@ from planner.safety import Fence, encode_inside, make_safe
 __all__ = ["FleetError", "MavlinkFleet", "MostVehiclesLost"]
 
 POLL_WALL_S = 0.02
-POLL_EVERY_WALL_S = 0.01
-"""Polls of the links start at most this often (wall clock). Each poll looks at every vehicle (the
-watchdog, the legs); a large sped-up fleet has frames arriving every tenth of a millisecond, and
-polled as fast as they come, two thousand polls of a generation of 250 vehicles read two dozen
-frames each and cost over half the ground station's CPU (docs/ground-station.md, "Capacity").
-Nothing is timed by the poll: every duration is on the vehicles' clocks, stamped by their frames,
-so this only delays what the ground station sees by up to 10 ms, as a busy machine would."""
+POLL_EVERY_WALL_S = 0.02
+"""Polls of the links start at most this often (wall clock). Each poll looks at the vehicles read
+(the watchdog, the legs) and costs about a millisecond at 250 vehicles whatever it reads; a large
+sped-up fleet has frames arriving every tenth of a millisecond, and polled as fast as they came,
+two thousand polls a generation of 250 vehicles read two dozen frames each and took most of the
+ground station's CPU (docs/ground-station.md, "Capacity"). Nothing is timed by the poll: every
+duration is on the vehicles' clocks, stamped by their own frames, so this only delays what the
+ground station sees by up to 20 ms, as a busy machine would."""
 MOST_LOST = 0.5
 """Losing the link to more than this fraction of the vehicles at once ends the mission (all home)."""
 WALL_CAP_FACTOR = 3.0
