@@ -103,26 +103,24 @@ class Link:
                 continue
             if got is None:
                 break
+            peer, tap, last_seq = self.peer, self.tap, self._last_seq
             for msg in got if isinstance(got, list) else [got]:
                 if msg.get_type() == "BAD_DATA":
                     self.bad += 1
                     continue
-                if self.peer is not None:
-                    self.peer.seen(msg)
-                self._count(msg)
-                if self.tap is not None:
-                    self.tap("in", self.sysid, bytes(msg.get_msgbuf()), time.time())
+                if peer is not None and peer.peer is None:  # pinned: nothing more to learn
+                    peer.seen(msg)
+                self.received += 1  # _count, inline: it runs for every frame
+                header = msg.get_header()
+                key = (header.srcSystem, header.srcComponent)
+                last = last_seq.get(key)
+                if last is not None:
+                    self.sequence_gaps += (header.seq - last - 1) % 256
+                last_seq[key] = header.seq
+                if tap is not None:
+                    tap("in", self.sysid, bytes(msg.get_msgbuf()), time.time())
                 out.append(msg)
         return out
-
-    def _count(self, msg: Message) -> None:
-        self.received += 1
-        key = (msg.get_srcSystem(), msg.get_srcComponent())
-        last = self._last_seq.get(key)
-        seq = msg.get_seq()
-        if last is not None:
-            self.sequence_gaps += (seq - last - 1) % 256
-        self._last_seq[key] = seq
 
     def _datagram(self) -> list[Message] | None:
         """The frames of one UDP datagram. A frame never spans datagrams, so a cut-off tail is dropped:

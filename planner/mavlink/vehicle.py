@@ -10,6 +10,7 @@ import bisect
 import math
 from collections import deque
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 from planner.mavlink.protocol import GUIDED, Message, mav
 
@@ -31,9 +32,9 @@ POSITION_HISTORY = 512
 """Positions kept per vehicle: a leg scans those it has not seen (tens of seconds of a 10 Hz stream)."""
 
 
-@dataclass(frozen=True)
-class Fix:
-    """One GLOBAL_POSITION_INT: where the vehicle said it was at its own time ``time_s``."""
+class Fix(NamedTuple):
+    """One GLOBAL_POSITION_INT: where the vehicle said it was at its own time ``time_s`` (a named
+    tuple rather than a frozen dataclass: one is made for every position, thousands a second)."""
 
     time_s: float
     lat: float
@@ -112,7 +113,33 @@ class VehicleTracker:
         self.received += 1
         self.last_heard_wall = wall
         kind = msg.get_type()
-        if kind == "HEARTBEAT":
+        if kind == "GLOBAL_POSITION_INT":  # the most frequent kinds first
+            self.time_s = msg.time_boot_ms / 1000.0
+            self.lat, self.lon = msg.lat / 1e7, msg.lon / 1e7
+            self.fixes.append(Fix(self.time_s, self.lat, self.lon))
+            self.alt_amsl, self.relative_alt = msg.alt / 1000.0, msg.relative_alt / 1000.0
+            if self.takeoff_s is None and self.armed and self.relative_alt >= 0.5:
+                self.takeoff_s = self.time_s
+        elif kind == "NAMED_VALUE_FLOAT":
+            if _name(msg.name) == self.gas_name:
+                value = float(msg.value)
+                if not 0.0 <= value <= self.max_gas:  # False for NaN as well
+                    self.rejected_gas += 1
+                    return
+                sample_s = msg.time_boot_ms / 1000.0
+                self.time_s = max(self.time_s or 0.0, sample_s)
+                sample = GasSample(sample_s, value, self.lat, self.lon)
+                if not self.gas or sample_s >= self.gas[-1].time_s:
+                    self.gas.append(sample)
+                else:  # a reordered datagram: kept in time order, which gas_between relies on
+                    bisect.insort(self.gas, sample, key=lambda g: g.time_s)
+                del self.gas[:-1024]
+        elif kind == "POSITION_TARGET_GLOBAL_INT":
+            self.time_s = max(self.time_s or 0.0, msg.time_boot_ms / 1000.0)
+            target = (msg.lat_int / 1e7, msg.lon_int / 1e7, self._relative(msg.coordinate_frame, msg.alt))
+            if target != self.target:
+                self.target, self.target_since_s = target, msg.time_boot_ms / 1000.0
+        elif kind == "HEARTBEAT":
             if msg.get_srcComponent() != 1 or msg.type == mav.MAV_TYPE_GCS:
                 return
             if self.last_heartbeat_wall is not None:
@@ -132,32 +159,6 @@ class VehicleTracker:
                 self.battery_at_landing, self.consumed_at_landing = self.battery_remaining, self.consumed_mah
             self.armed = armed
             self.system_status = msg.system_status
-        elif kind == "GLOBAL_POSITION_INT":
-            self.time_s = msg.time_boot_ms / 1000.0
-            self.lat, self.lon = msg.lat / 1e7, msg.lon / 1e7
-            self.fixes.append(Fix(self.time_s, self.lat, self.lon))
-            self.alt_amsl, self.relative_alt = msg.alt / 1000.0, msg.relative_alt / 1000.0
-            if self.takeoff_s is None and self.armed and self.relative_alt >= 0.5:
-                self.takeoff_s = self.time_s
-        elif kind == "POSITION_TARGET_GLOBAL_INT":
-            self.time_s = max(self.time_s or 0.0, msg.time_boot_ms / 1000.0)
-            target = (msg.lat_int / 1e7, msg.lon_int / 1e7, self._relative(msg.coordinate_frame, msg.alt))
-            if target != self.target:
-                self.target, self.target_since_s = target, msg.time_boot_ms / 1000.0
-        elif kind == "NAMED_VALUE_FLOAT":
-            if _name(msg.name) == self.gas_name:
-                value = float(msg.value)
-                if not 0.0 <= value <= self.max_gas:  # False for NaN as well
-                    self.rejected_gas += 1
-                    return
-                sample_s = msg.time_boot_ms / 1000.0
-                self.time_s = max(self.time_s or 0.0, sample_s)
-                sample = GasSample(sample_s, value, self.lat, self.lon)
-                if not self.gas or sample_s >= self.gas[-1].time_s:
-                    self.gas.append(sample)
-                else:  # a reordered datagram: kept in time order, which gas_between relies on
-                    bisect.insort(self.gas, sample, key=lambda g: g.time_s)
-                del self.gas[:-1024]
         elif kind == "SYS_STATUS":
             self.battery_remaining = msg.battery_remaining if msg.battery_remaining >= 0 else None
             self.current_a = msg.current_battery / 100.0 if msg.current_battery >= 0 else None
