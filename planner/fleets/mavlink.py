@@ -112,10 +112,10 @@ class MavlinkFleet:
                 link.peer.sysid = sysid
         self._poller = Poller(self.links.values())
         self._heard_since_step: set[int] = set()
+        """Vehicles read since a generation's legs were last stepped (``_stepper``)."""
         self._active: tuple[object, list[int]] = (None, [])
         self._reachable: tuple[object, list[int]] = (None, [])
         """``active`` and ``reachable`` for the sets they were made from (asked several times a poll)."""
-        """Vehicles read since a generation's legs were last stepped (``_stepper``)."""
         self._sysid_of = {id(link): sysid for sysid, link in self.links.items()}
         self._order = {sysid: k for k, sysid in enumerate(self.links)}
         self.trackers = {s: VehicleTracker(s, flight.gas_message, flight.max_gas_reading) for s in self.links}

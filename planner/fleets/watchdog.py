@@ -128,6 +128,8 @@ class Watchdog:
         self._sysid_array = np.array(list(clock._index), dtype=int)
         """The vehicles in the fleet clock's order, which its arrays are in."""
         self._streams_looked: dict[int, int] = {}
+        """Each vehicle's messages (``received``) when its streams were last judged: with nothing
+        heard since and its clock not frozen, the verdict is the one it had then."""
         self._flags_seen: tuple[bool, bool] | None = None
         self._out_seen: tuple[frozenset[int], frozenset[int], frozenset[int]] = (
             frozenset(),
@@ -137,8 +139,6 @@ class Watchdog:
         """``searching``, ``homing_all`` and the vehicles lost, retired and taken at the last check."""
         self._streams_unseen = True
         """No look at every vehicle yet since connecting: the next one looks at all of them."""
-        """Each vehicle's messages (``received``) when its streams were last judged: with nothing
-        heard since and its clock not frozen, the verdict is the one it had then."""
 
     def connected(self) -> None:
         self._streams_asked = {}
@@ -191,11 +191,11 @@ class Watchdog:
         table = self._heartbeats
         # Only a vehicle lost, silent on the fleet clock, or possibly silent on the wall can change:
         # the earliest heartbeat bounds every vehicle's wall silence.
-        heard = [w for t in trackers.values() if (w := t.last_heartbeat_wall) is not None]
+        beats = [w for t in trackers.values() if (w := t.last_heartbeat_wall) is not None]
         look = quiet > timeout
         if lost:
             look |= np.isin(self._sysid_array, list(lost))
-        if heard and wall - max(min(heard), heard_wall) > wall_cap:
+        if beats and wall - max(min(beats), heard_wall) > wall_cap:
             look[:] = True
         look &= table.noted
         sysids = self._sysid_array[look].tolist()
