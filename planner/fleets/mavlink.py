@@ -56,6 +56,8 @@ WALL_CAP_FACTOR = 3.0
 only a fleet running at under a third of real time, or one whose clock stands still, meets it."""
 
 _ACCEPTABLE = (protocol.mav.MAV_RESULT_ACCEPTED, protocol.mav.MAV_RESULT_IN_PROGRESS)
+_POLLED_KINDS = frozenset(("HEARTBEAT", "TIMESYNC", "STATUSTEXT", "COMMAND_ACK"))
+"""The kinds the pump acts on itself, beyond the tracker (positions and gas, most frames, are not)."""
 
 
 def _enum_name(enum: str, value: int) -> str:
@@ -274,6 +276,8 @@ class MavlinkFleet:
                 if msg.get_srcSystem() != sysid:
                     continue
                 kind = msg.get_type()
+                if kind not in _POLLED_KINDS:
+                    continue
                 if kind == "HEARTBEAT" and tracker.last_heartbeat_wall == wall:
                     heartbeats.add(sysid)
                 elif kind == "TIMESYNC":

@@ -100,19 +100,31 @@ def _dialect_of(parser: Any) -> _Dialect:
 def decode(parser: Any, frame: bytearray) -> Message:
     """``parser.decode(frame)``, faster for unsigned frames of messages without arrays."""
     d = _dialects.get(type(parser)) or _dialect_of(parser)
-    layout = None
-    if frame[0] == d.v2 and frame[2] == 0 and parser.signing.secret_key is None:
-        msg_id = frame[7] | frame[8] << 8 | frame[9] << 16
-        layout = d.layouts[msg_id] if msg_id in d.layouts else d.layout(msg_id)
+    return _decode(parser, d, frame, parser.signing.secret_key is None)
+
+
+_UNSEEN = object()
+
+
+def _decode(parser: Any, d: _Dialect, frame: bytearray, keyless: bool) -> Message:
+    if not keyless or frame[0] != d.v2 or frame[2] != 0:
+        return parser.decode(frame)
+    msg_id = frame[7] | frame[8] << 8 | frame[9] << 16
+    layout = d.layouts.get(msg_id, _UNSEEN)
+    if layout is _UNSEEN:
+        layout = d.layout(msg_id)
     if layout is None:
         return parser.decode(frame)
     crc = frame[-2] | frame[-1] << 8
     if crc != layout.crc(bytes(frame[1:-2]) + layout.crc_extra, 0xFFFF) or frame[1] != len(frame) - 12:
         return parser.decode(frame)  # raises pymavlink's own error
     payload = frame[10:-2]
-    if len(payload) < layout.size:
-        payload.extend(bytes(layout.size - len(payload)))  # MAVLink 2 trims trailing zeros
-    fields = layout.unpack(payload[: layout.size])
+    size = layout.size
+    if len(payload) < size:
+        payload.extend(bytes(size - len(payload)))  # MAVLink 2 trims trailing zeros
+    elif len(payload) > size:
+        payload = payload[:size]
+    fields = layout.unpack(payload)
     if layout.order is not None:
         fields = layout.order(fields)
     if layout.strings:
@@ -136,6 +148,7 @@ def split_datagram(parser: Any, data: bytes) -> tuple[list[Message], int]:
     they used: the rest is a cut-off frame."""
     d = _dialects.get(type(parser)) or _dialect_of(parser)
     v1, v2, signed = d.v1, d.v2, d.signed
+    keyless = parser.signing.secret_key is None
     out: list[Message] = []
     i, n = 0, len(data)
     while i < n:
@@ -162,7 +175,7 @@ def split_datagram(parser: Any, data: bytes) -> tuple[list[Message], int]:
         try:
             if magic == v2 and flags & ~signed:  # pymavlink's words, with the length it had reset to
                 raise d.error(f"invalid incompat_flags 0x{flags:x} 0x{magic:x} {d.v2_len}")
-            out.append(decode(parser, frame))
+            out.append(_decode(parser, d, frame, keyless))
         except d.error as reason:
             out.append(d.bad_data(frame, reason.message))
             parser.total_receive_errors += 1

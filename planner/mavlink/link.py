@@ -95,6 +95,7 @@ class Link:
     def receive(self) -> list[Message]:
         out: list[Message] = []
         udp = self.udp
+        peer, tap, last_seq = self.peer, self.tap, self._last_seq
         for _ in range(MAX_MESSAGES_PER_POLL):
             try:
                 got = self._datagram() if udp else self.conn.recv_msg()
@@ -103,7 +104,6 @@ class Link:
                 continue
             if got is None:
                 break
-            peer, tap, last_seq = self.peer, self.tap, self._last_seq
             for msg in got if isinstance(got, list) else [got]:
                 if msg.get_type() == "BAD_DATA":
                     self.bad += 1
