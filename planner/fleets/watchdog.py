@@ -40,6 +40,9 @@ STREAM_STALE_S = 12.0
 """A stream asked for and not heard for this long (fleet clock; over twice the slowest asked for,
 SYS_STATUS every 5 s) is asked for again: a lost
 SET_MESSAGE_INTERVAL would otherwise leave a vehicle without target confirmations."""
+_WANTED = ("GLOBAL_POSITION_INT", "SYS_STATUS")
+_WANTED_GUIDED = (*_WANTED, "POSITION_TARGET_GLOBAL_INT")
+"""The streams a vehicle must keep sending (the target's only while it holds one in GUIDED)."""
 RETIRING_MODES = (protocol.RTL, protocol.LAND)
 """Modes that bring a vehicle down by themselves: the planner's own RTL, or an operator's RTL/LAND."""
 COPTER_MODES = {
@@ -390,9 +393,7 @@ class Watchdog:
                 continue
             looked[sysid] = t.received
             now = t.time_s
-            wanted = ["GLOBAL_POSITION_INT", "SYS_STATUS"]
-            if t.guided and t.armed:
-                wanted.append("POSITION_TARGET_GLOBAL_INT")
+            wanted = _WANTED_GUIDED if t.guided and t.armed else _WANTED
             if (t.capacity_mah is None or not t.home_reported) and (
                 now - self._info_asked.get(sysid, -1e18) > STREAM_STALE_S
             ):
@@ -400,7 +401,13 @@ class Watchdog:
                 for msg in protocol.battery_info(sysid):
                     self.send(sysid, msg)
             since = asked.setdefault(sysid, now)
-            stale = frozen or any(now - t.heard_at.get(k, since) > STREAM_STALE_S for k in wanted)
+            stale = frozen
+            if not stale:
+                heard_at = t.heard_at
+                for k in wanted:
+                    if now - heard_at.get(k, since) > STREAM_STALE_S:
+                        stale = True
+                        break
             if stale and (now - since > STREAM_STALE_S or frozen):
                 asked[sysid] = now
                 if frozen:
