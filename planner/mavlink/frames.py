@@ -97,12 +97,6 @@ def _dialect_of(parser: Any) -> _Dialect:
     return d
 
 
-def decode(parser: Any, frame: bytearray) -> Message:
-    """``parser.decode(frame)``, faster for unsigned frames of messages without arrays."""
-    d = _dialects.get(type(parser)) or _dialect_of(parser)
-    return _decode(parser, d, frame, parser.signing.secret_key is None)
-
-
 _UNSEEN = object()
 
 
