@@ -246,7 +246,11 @@ class MavlinkFleet:
         self.links[sysid].send(msg)
 
     def pump(self, timeout: float = POLL_WALL_S) -> None:
-        """Read every link with data (waiting up to ``timeout``), heartbeat, and check every vehicle."""
+        """Read every link with data (waiting up to ``timeout``), heartbeat, and check every vehicle.
+
+        A poll starts no sooner than ``POLL_EVERY_WALL_S`` after the last one began: a rate limit
+        (frames wait in the sockets meanwhile), not a wait for anything; the waits are the callers'
+        conditions, checked after every poll."""
         called = time.monotonic()
         rest = POLL_EVERY_WALL_S - (called - self._last_poll)
         if rest > 0:
