@@ -8,6 +8,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
+from pymavlink.dialects.v10 import ardupilotmega as V1_DIALECT
 from pymavlink.dialects.v20 import all as DIALECT
 
 from planner.mavlink import signing
@@ -166,8 +167,16 @@ def same_as_pymavlink(data: bytes, make: Callable[[], DIALECT.MAVLink] = parser)
     return got
 
 
+def v1_parser() -> V1_DIALECT.MAVLink:
+    """The parser a link has once pymavlink saw a MAVLink 1 vehicle (``auto_mavlink_version``)."""
+    p = V1_DIALECT.MAVLink(None, srcSystem=1, srcComponent=1)
+    p.robust_parsing = True
+    return p
+
+
 def test_mavlink1_frames_match_pymavlinks_parser() -> None:
-    """MAVLink 1 frames alone, mixed with MAVLink 2 frames in one datagram, and mutated."""
+    """MAVLink 1 frames alone, mixed with MAVLink 2 frames in one datagram, and mutated; read by a
+    MAVLink 2 parser and by the MAVLink 1 dialect's."""
     rng = np.random.default_rng(1)
     for trial in range(1000):
         parts = mavlink1_frames(rng)
@@ -177,7 +186,7 @@ def test_mavlink1_frames_match_pymavlinks_parser() -> None:
         data = b"".join(parts)
         if trial % 2:
             data = mutate(rng, data)
-        same_as_pymavlink(data)
+        same_as_pymavlink(data, parser if trial % 4 < 2 else v1_parser)
     got = same_as_pymavlink(b"".join(mavlink1_frames(np.random.default_rng(2))))
     assert got and all(m[0] is not DIALECT.MAVLink_bad_data and m[-1][1] == 0 for m in got)
 
