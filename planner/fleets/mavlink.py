@@ -31,7 +31,7 @@ from planner.fleets.watchdog import mode_name as watchdog_mode_name
 from planner.mavlink import protocol
 from planner.mavlink.clock import FleetClock, Mark
 from planner.mavlink.forward import Forwarder, OperatorMessage
-from planner.mavlink.link import Link, wait_readable
+from planner.mavlink.link import Link, Poller
 from planner.mavlink.signing import SigningKey
 from planner.mavlink.vehicle import VehicleTracker
 from planner.mission.geo import GeoPoint, to_local
@@ -41,6 +41,14 @@ from planner.safety import Fence, encode_inside, make_safe
 __all__ = ["FleetError", "MavlinkFleet", "MostVehiclesLost"]
 
 POLL_WALL_S = 0.02
+POLL_EVERY_WALL_S = 0.02
+"""Polls of the links start at most this often (wall clock). Each poll looks at the vehicles read
+(the watchdog, the legs) and costs about a millisecond at 250 vehicles whatever it reads; a large
+sped-up fleet has frames arriving every tenth of a millisecond, and polled as fast as they came,
+two thousand polls a generation of 250 vehicles read two dozen frames each and took most of the
+ground station's CPU (docs/ground-station.md, "Capacity"). Nothing is timed by the poll: every
+duration is on the vehicles' clocks, stamped by their own frames, so this only delays what the
+ground station sees by up to 20 ms, as a busy machine would."""
 MOST_LOST = 0.5
 """Losing the link to more than this fraction of the vehicles at once ends the mission (all home)."""
 WALL_CAP_FACTOR = 3.0
@@ -48,6 +56,8 @@ WALL_CAP_FACTOR = 3.0
 only a fleet running at under a third of real time, or one whose clock stands still, meets it."""
 
 _ACCEPTABLE = (protocol.mav.MAV_RESULT_ACCEPTED, protocol.mav.MAV_RESULT_IN_PROGRESS)
+_POLLED_KINDS = frozenset(("HEARTBEAT", "TIMESYNC", "STATUSTEXT", "COMMAND_ACK"))
+"""The kinds the pump acts on itself, beyond the tracker (positions and gas, most frames, are not)."""
 
 
 def _enum_name(enum: str, value: int) -> str:
@@ -102,6 +112,14 @@ class MavlinkFleet:
         for sysid, link in self.links.items():
             if link.peer is not None:
                 link.peer.sysid = sysid
+        self._poller = Poller(self.links.values())
+        self._heard_since_step: set[int] = set()
+        """Vehicles read since a generation's legs were last stepped (``_stepper``)."""
+        self._active: tuple[object, list[int]] = (None, [])
+        self._reachable: tuple[object, list[int]] = (None, [])
+        """``active`` and ``reachable`` for the sets they were made from (asked several times a poll)."""
+        self._sysid_of = {id(link): sysid for sysid, link in self.links.items()}
+        self._order = {sysid: k for k, sysid in enumerate(self.links)}
         self.trackers = {s: VehicleTracker(s, flight.gas_message, flight.max_gas_reading) for s in self.links}
         self.clock = FleetClock(list(self.links))
         self.watchdog = Watchdog(self.trackers, self.clock, self.send, self.events, ground_station, speed_m_s)
@@ -136,6 +154,7 @@ class MavlinkFleet:
         self._local: dict[int, tuple[tuple[float | None, ...], tuple[float, float]]] = {}
         self._last_gcs_heartbeat = -math.inf
         self._last_read_done: float | None = None
+        self._last_poll = -math.inf
         self.asynchronous = asynchronous
         self._legs: dict[int, Leg] = {}
         """Asynchronous: each vehicle's leg not yet reported (flying, or done and waiting its turn)."""
@@ -191,12 +210,20 @@ class MavlinkFleet:
     @property
     def active(self) -> list[int]:
         w = self.watchdog
-        return [s for s in self.links if s not in w.lost and s not in w.retired and s not in w.taken]
+        key = (frozenset(w.lost), frozenset(w.retired), frozenset(w.taken))
+        if self._active[0] != key:
+            out = [s for s in self.links if s not in w.lost and s not in w.retired and s not in w.taken]
+            self._active = (key, out)
+        return list(self._active[1])
 
     @property
     def reachable(self) -> list[int]:
         """Vehicles still heard, in the search or on their way home."""
-        return [s for s in self.links if s not in self.lost]
+        lost = self.watchdog.lost
+        key = frozenset(lost)
+        if self._reachable[0] != key:
+            self._reachable = (key, [s for s in self.links if s not in lost])
+        return list(self._reachable[1])
 
     def achieved_speedup(self) -> float | None:
         """The vehicles' seconds per wall second over the mission so far (about 1 for real ones)."""
@@ -223,12 +250,21 @@ class MavlinkFleet:
         self.links[sysid].send(msg)
 
     def pump(self, timeout: float = POLL_WALL_S) -> None:
-        """Read every link with data (waiting up to ``timeout``), heartbeat, and check every vehicle."""
+        """Read every link with data (waiting up to ``timeout``), heartbeat, and check every vehicle.
+
+        A poll starts no sooner than ``POLL_EVERY_WALL_S`` after the last one began: a rate limit
+        (frames wait in the sockets meanwhile), not a wait for anything; the waits are the callers'
+        conditions, checked after every poll."""
         called = time.monotonic()
-        ready = set(map(id, wait_readable(self.links.values(), timeout)))
+        rest = POLL_EVERY_WALL_S - (called - self._last_poll)
+        if rest > 0:
+            time.sleep(rest)
+        self._last_poll = time.monotonic()
+        ready = set(map(id, self._poller.readable(timeout)))
         wall = time.monotonic()
         forward = self.forwarder.send if self.forwarder is not None else None
         heartbeats: set[int] = set()
+        read: set[int] = set()
         # A refusal is reported one poll later, with the reason the autopilot sent by then:
         # ArduPilot's STATUSTEXT may follow its COMMAND_ACK in a later datagram.
         for sysid, refusals in self._refusals.items():
@@ -238,10 +274,9 @@ class MavlinkFleet:
                     f"({_enum_name('MAV_RESULT', msg.result)}): {self.last_text(sysid)}"
                 )
         self._refusals.clear()
-        for sysid, link in self.links.items():
-            if id(link) not in ready:
-                continue
-            tracker = self.trackers[sysid]
+        sysid_of = self._sysid_of
+        for sysid in sorted((sysid_of[k] for k in ready), key=self._order.__getitem__):
+            link, tracker = self.links[sysid], self.trackers[sysid]
             for msg in link.receive():
                 if forward is not None:
                     forward(msg.get_msgbuf())
@@ -249,6 +284,8 @@ class MavlinkFleet:
                 if msg.get_srcSystem() != sysid:
                     continue
                 kind = msg.get_type()
+                if kind not in _POLLED_KINDS:
+                    continue
                 if kind == "HEARTBEAT" and tracker.last_heartbeat_wall == wall:
                     heartbeats.add(sysid)
                 elif kind == "TIMESYNC":
@@ -264,18 +301,19 @@ class MavlinkFleet:
             if tracker.time_s is not None:
                 self.clock.report(sysid, tracker.time_s, wall)
             self._note_flight(sysid, tracker)
+            read.add(sysid)
+        self._heard_since_step |= read
         if self.forwarder is not None:
             self._relay_operator(self.forwarder.receive())
         if wall - self._last_gcs_heartbeat >= 1.0:
             self._last_gcs_heartbeat = wall
             for link in self.links.values():
                 link.send(protocol.heartbeat())
-        unread = set(map(id, wait_readable(self.links.values(), 0.0)))
-        waiting = {sysid for sysid, link in self.links.items() if id(link) in unread}
+        waiting = {sysid_of[id(link)] for link in self._poller.readable(0.0)}
         done = time.monotonic()
         deaf = (done - wall) + (0.0 if self._last_read_done is None else called - self._last_read_done)
         self._last_read_done = done
-        self.watchdog.check(heartbeats, wall, waiting, deaf)
+        self.watchdog.check(heartbeats, wall, waiting, deaf, heard=read)
 
     def _relay_operator(self, msgs: list[OperatorMessage]) -> None:
         """Each operator frame to the vehicle it names; target 0 or none to every vehicle (MAVProxy
@@ -501,21 +539,47 @@ class MavlinkFleet:
     def _stepper(self, legs: dict[int, Leg], marks: dict[int, Mark]) -> Callable[[], None]:
         """One look at every open leg: confirmations, arrivals, dwell, resends."""
 
+        stall_s = longest_leg_s(self.flight) + CLOCK_STALL_MARGIN_S
+        first = True
+        position = {rid: k for k, rid in enumerate(legs)}
+        by_mark: dict[int, tuple[Mark, list[int]]] = {}
+        for rid in legs:
+            if (leg_mark := marks.get(rid)) is not None:
+                by_mark.setdefault(id(leg_mark), (leg_mark, []))[1].append(rid)
+
         def step() -> None:
+            """A leg whose vehicle was not read since the last step has the same tracker to go on:
+            only the fleet clock moved it, and that matters only past ``stall_s``."""
+            nonlocal first
             reachable = self.reachable
             since: dict[int, float] = {}  # one reading per mark: every leg of a dispatch shares it
             taken = self.watchdog.taken
-            for rid, leg in legs.items():
-                if rid in taken and leg.open:  # no re-sends: the operator has it
+            lost, retired = self.lost, self.retired
+            for rid in taken:
+                leg = legs.get(rid)
+                if leg is not None and leg.open:  # no re-sends: the operator has it
                     leg.given_up = "taken by the operator"
-                if rid in self.lost or rid in self.retired or not leg.open:
+            heard, self._heard_since_step = self._heard_since_step, set()
+            if first:
+                first, todo = False, list(legs)
+            else:
+                due = {rid for rid in heard if rid in legs}
+                for key, (mark, rids) in by_mark.items():
+                    since[key] = fleet_s = self.clock.since(mark, reachable)
+                    if fleet_s > stall_s:
+                        due.update(rid for rid in rids if rid in legs)
+                todo = sorted(due, key=lambda rid: position.get(rid, math.inf))
+            for rid in todo:
+                leg = legs[rid]
+                if rid in lost or rid in retired or not leg.open:
                     continue
                 mark = marks[rid]
                 fleet_s = since.get(id(mark))
                 if fleet_s is None:
                     fleet_s = since[id(mark)] = self.clock.since(mark, reachable)
+                tracker = self.trackers[rid]
                 was_confirmed, was_done = leg.confirmed, leg.done_s is not None
-                if leg.step(self.trackers[rid], fleet_s, self.flight, self.origin) is Step.RESEND:
+                if leg.step(tracker, fleet_s, self.flight, self.origin) is Step.RESEND:
                     self.counts["targets_resent"] += 1
                     self._send_target(rid, leg.goal)
                 if leg.done_s is not None and not was_done:
@@ -686,5 +750,7 @@ class MavlinkFleet:
             self._close_links()
 
     def _close_links(self) -> None:
+        if hasattr(self, "_poller"):
+            self._poller.close()
         for link in self.links.values():
             link.close()

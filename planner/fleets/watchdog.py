@@ -18,6 +18,8 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 
+import numpy as np
+
 from planner.fleets.battery import ground_distance_m, percent_per_s, reserve
 from planner.fleets.leg import RESEND_S
 from planner.mavlink import protocol
@@ -38,6 +40,9 @@ STREAM_STALE_S = 12.0
 """A stream asked for and not heard for this long (fleet clock; over twice the slowest asked for,
 SYS_STATUS every 5 s) is asked for again: a lost
 SET_MESSAGE_INTERVAL would otherwise leave a vehicle without target confirmations."""
+_WANTED = ("GLOBAL_POSITION_INT", "SYS_STATUS")
+_WANTED_GUIDED = (*_WANTED, "POSITION_TARGET_GLOBAL_INT")
+"""The streams a vehicle must keep sending (the target's only while it holds one in GUIDED)."""
 RETIRING_MODES = (protocol.RTL, protocol.LAND)
 """Modes that bring a vehicle down by themselves: the planner's own RTL, or an operator's RTL/LAND."""
 COPTER_MODES = {
@@ -122,16 +127,39 @@ class Watchdog:
         """The fleet clock's mark when each vehicle's own time last moved (a stopped clock shows)."""
         self._streams_asked: dict[int, float] | None = None
         """Each vehicle's own time when its streams were last asked for again; None until connected."""
+        self._order = {s: k for k, s in enumerate(trackers)}
+        self._sysid_array = np.array(list(clock._index), dtype=int)
+        """The vehicles in the fleet clock's order, which its arrays are in."""
+        self._streams_looked: dict[int, int] = {}
+        """Each vehicle's messages (``received``) when its streams were last judged: with nothing
+        heard since and its clock not frozen, the verdict is the one it had then."""
+        self._flags_seen: tuple[bool, bool] | None = None
+        self._out_seen: tuple[frozenset[int], frozenset[int], frozenset[int]] = (
+            frozenset(),
+            frozenset(),
+            frozenset(),
+        )
+        """``searching``, ``homing_all`` and the vehicles lost, retired and taken at the last check."""
+        self._streams_unseen = True
+        """No look at every vehicle yet since connecting: the next one looks at all of them."""
 
     def connected(self) -> None:
         self._streams_asked = {}
+        self._streams_looked = {}
+        self._streams_unseen = True
 
     def check(
-        self, heartbeats: set[int], wall: float, waiting: set[int] | None = None, deaf_s: float = 0.0
+        self,
+        heartbeats: set[int],
+        wall: float,
+        waiting: set[int] | None = None,
+        deaf_s: float = 0.0,
+        heard: set[int] | None = None,
     ) -> None:
         """After a pump in which ``heartbeats`` came from these vehicles; ``waiting``: vehicles whose
         frames wait unread on their links (read next pump), which are not silent whatever the clocks
-        say; ``deaf_s``: wall time since the ground station last finished reading its links."""
+        say; ``deaf_s``: wall time since the ground station last finished reading its links;
+        ``heard``: the vehicles read since the last check (None: any may have been)."""
         self._heartbeats.note(heartbeats)
         if deaf_s > DEAF_WALL_S:
             self.deaf_spells += 1
@@ -139,21 +167,49 @@ class Watchdog:
             if deaf_s >= 2 * DEAF_WALL_S:
                 self.events(f"ground station held up {deaf_s:.1f} s without reading its links")
         self._check_lost(wall, waiting or set())
-        self._check_operator()
-        self._check_retiring()
-        self._keep_streams()
+        flags = (self.searching, self.homing_all)
+        full = heard is None or flags != self._flags_seen
+        self._flags_seen = flags
+        self._check_operator(None if full else self._changed(heard))
+        self._check_retiring(None if full else self._changed(heard))
+        self._out_seen = (frozenset(self.lost), frozenset(self.retired), frozenset(self.taken))
+        self._keep_streams(heard)
+
+    def _changed(self, heard: set[int]) -> list[int]:
+        """The vehicles whose verdicts (operator, battery) may differ from the last check's, in the
+        fleet's order: those read since, and those that went out of or back into the search. The
+        rest have the trackers and standing they were last judged on, and those verdicts acted on."""
+        lost, retired, taken = self._out_seen
+        moved = heard | (self.lost ^ lost) | (self.retired ^ retired) | (self.taken ^ taken)
+        return sorted((s for s in moved if s in self._order), key=self._order.__getitem__)
 
     def _check_lost(self, wall: float, waiting: set[int]) -> None:
         """A ground station held up mid-read (a full log pipe, a starved CPU) reads the links it
         reaches first far ahead of the rest; a vehicle whose frames wait unread is never lost."""
         timeout = self.gs.heartbeat_timeout_s
-        reachable = [s for s in self.trackers if s not in self.lost]
-        for sysid, quiet_fleet in self._heartbeats.moved(reachable).items():
-            t = self.trackers[sysid]
-            if t.last_heartbeat_wall is None or (sysid in waiting and sysid not in self.lost):
+        lost, trackers, heard_wall = self.lost, self.trackers, self._heard_wall
+        wall_cap = WALL_SILENCE_FACTOR * timeout
+        reachable = [s for s in trackers if s not in lost]
+        quiet = self._heartbeats.moved_array(reachable)
+        table = self._heartbeats
+        # Only a vehicle lost, silent on the fleet clock, or possibly silent on the wall can change:
+        # the earliest heartbeat bounds every vehicle's wall silence.
+        beats = [w for t in trackers.values() if (w := t.last_heartbeat_wall) is not None]
+        look = quiet > timeout
+        if lost:
+            look |= np.isin(self._sysid_array, list(lost))
+        if beats and wall - max(min(beats), heard_wall) > wall_cap:
+            look[:] = True
+        look &= table.noted
+        sysids = self._sysid_array[look].tolist()
+        for sysid, quiet_fleet in zip(sysids, quiet[look].tolist(), strict=True):
+            t = trackers[sysid]
+            if t.last_heartbeat_wall is None or (sysid in waiting and sysid not in lost):
                 continue
-            quiet_wall = wall - max(t.last_heartbeat_wall, self._heard_wall)
-            silent = quiet_fleet > timeout or quiet_wall > WALL_SILENCE_FACTOR * timeout
+            quiet_wall = wall - max(t.last_heartbeat_wall, heard_wall)
+            if quiet_fleet <= timeout and quiet_wall <= wall_cap and sysid not in lost:
+                continue  # heard, and not lost: nothing to do (the common case, kept cheap)
+            silent = quiet_fleet > timeout or quiet_wall > wall_cap
             if silent and sysid not in self.lost:
                 self.lost.add(sysid)
                 self.ever_lost.add(sysid)
@@ -176,14 +232,15 @@ class Watchdog:
                 self.rejoined.add(sysid)
                 self.events(f"vehicle {sysid}: heard again, back in the search")
 
-    def _check_operator(self) -> None:
+    def _check_operator(self, among: list[int] | None = None) -> None:
         """A mode the planner did not command: the operator took the vehicle; GUIDED again while
         airborne: given back. While the fleet goes home the planner commands RTL, so RTL and LAND
-        are its own then."""
+        are its own then. ``among``: the vehicles to look at (None: all)."""
         if not self.searching:
             return
         own = (protocol.GUIDED, *RETIRING_MODES) if self.homing_all else (protocol.GUIDED,)
-        for sysid, t in self.trackers.items():
+        trackers = self.trackers
+        for sysid, t in trackers.items() if among is None else ((s, trackers[s]) for s in among):
             mode = t.custom_mode
             if sysid in self.lost or sysid in self.retired or mode is None:
                 continue
@@ -222,8 +279,9 @@ class Watchdog:
                 out.append(sysid)
         return out
 
-    def _check_retiring(self) -> None:
-        """Battery at its reserve or the hard floor: send it home, and it leaves the search."""
+    def _check_retiring(self, among: list[int] | None = None) -> None:
+        """Battery at its reserve or the hard floor: send it home, and it leaves the search.
+        ``among``: the vehicles whose battery to judge (None: all)."""
         for sysid, sent in self._sent_home.items():  # until the vehicle shows RTL (links lose packets)
             t = self.trackers[sysid]
             now = t.time_s or 0.0
@@ -239,9 +297,13 @@ class Watchdog:
                 self.send(sysid, protocol.set_mode(sysid, protocol.RTL))
         if self.homing_all:
             return
-        for sysid, t in self.trackers.items():
+        low, judged, trackers = self.gs.low_battery_percent, self._judged, self.trackers
+        for sysid, t in trackers.items() if among is None else ((s, trackers[s]) for s in among):
             if sysid in self.lost or sysid in self.retired or sysid in self.taken or not t.armed:
                 continue
+            left = t.battery_remaining
+            if left is None or (left > low and judged.get(sysid) == t.battery_reports):
+                continue  # what _battery_verdict answers at once: None
             battery = self._battery_verdict(sysid, t)
             if battery is not None:
                 reason, text = battery
@@ -298,29 +360,40 @@ class Watchdog:
         fell, flown = t.battery_first - t.battery_remaining, (t.time_s or 0.0) - t.takeoff_s
         return fell / flown if fell >= 5 and flown > 0 else None
 
-    def _keep_streams(self) -> None:
+    def _keep_streams(self, heard: set[int] | None = None) -> None:
         """Ask again for the streams of a vehicle that is heard but stopped sending one of them.
 
         Measured on the vehicle's own clock; when every stream that carries its time stopped (its
-        clock stands still while the others' move), that counts as stale too."""
+        clock stands still while the others' move), that counts as stale too. A vehicle not heard
+        since it was last judged, whose clock is not frozen, has the verdict it had then."""
         if self._streams_asked is None:
             return
         asked = self._streams_asked
+        trackers = self.trackers
+        if self._streams_unseen:
+            heard, self._streams_unseen = None, False
+        looking = trackers if heard is None else [s for s in heard if s in trackers]
         moving = [
-            s for s, t in self.trackers.items() if t.time_s is not None and self._time_seen.get(s) != t.time_s
+            s for s in looking if (now := trackers[s].time_s) is not None and self._time_seen.get(s) != now
         ]
         self._times.note(moving)
-        self._time_seen.update((s, self.trackers[s].time_s) for s in moving)
-        reachable = [s for s in self.trackers if s not in self.lost]
-        still = self._times.moved(reachable)
-        for sysid, t in self.trackers.items():
+        self._time_seen.update((s, trackers[s].time_s) for s in moving)
+        reachable = [s for s in trackers if s not in self.lost]
+        still = self._times.moved_array(reachable)
+        frozen_ids = set(self._sysid_array[self._times.noted & (still > STREAM_STALE_S)].tolist())
+        if heard is not None:
+            looking = sorted(frozen_ids.union(looking), key=self._order.__getitem__)
+        looked = self._streams_looked
+        for sysid in looking:
+            t = trackers[sysid]
             if sysid in self.lost or t.time_s is None:
                 continue
+            frozen = sysid in frozen_ids
+            if not frozen and looked.get(sysid) == t.received:
+                continue
+            looked[sysid] = t.received
             now = t.time_s
-            frozen = still.get(sysid, 0.0) > STREAM_STALE_S
-            wanted = ["GLOBAL_POSITION_INT", "SYS_STATUS"]
-            if t.guided and t.armed:
-                wanted.append("POSITION_TARGET_GLOBAL_INT")
+            wanted = _WANTED_GUIDED if t.guided and t.armed else _WANTED
             if (t.capacity_mah is None or not t.home_reported) and (
                 now - self._info_asked.get(sysid, -1e18) > STREAM_STALE_S
             ):
@@ -328,7 +401,13 @@ class Watchdog:
                 for msg in protocol.battery_info(sysid):
                     self.send(sysid, msg)
             since = asked.setdefault(sysid, now)
-            stale = frozen or any(now - t.heard_at.get(k, since) > STREAM_STALE_S for k in wanted)
+            stale = frozen
+            if not stale:
+                heard_at = t.heard_at
+                for k in wanted:
+                    if now - heard_at.get(k, since) > STREAM_STALE_S:
+                        stale = True
+                        break
             if stale and (now - since > STREAM_STALE_S or frozen):
                 asked[sysid] = now
                 if frozen:

@@ -36,6 +36,8 @@ class FleetClock:
         self._progress = np.zeros(len(sysids))
         """Seconds each vehicle's own clock has moved since first heard (reboots skipped)."""
         self._latest: list[float | None] = [None] * len(sysids)
+        self._columns_of: tuple[int, ...] | None = None
+        self._columns: list[int] = []
         self._start = self.mark()
         self._start_wall: float | None = None
         self._last_wall: float | None = None
@@ -59,7 +61,12 @@ class FleetClock:
         return self._progress.copy()
 
     def columns(self, among: Iterable[int]) -> list[int]:
-        return [self._index[s] for s in among if s in self._index]
+        """The columns of ``among`` (the last answer kept: each poll asks for the same vehicles)."""
+        key = tuple(among)
+        if key != self._columns_of:
+            self._columns = [self._index[s] for s in key if s in self._index]
+            self._columns_of = key
+        return self._columns
 
     def since(self, mark: Mark, among: Iterable[int]) -> float:
         """How far the clocks of ``among`` moved since ``mark``: the second largest of their moves
@@ -83,23 +90,52 @@ class FleetClock:
 
 class MarkTable:
     """A mark per vehicle: how far the fleet clock moved since each vehicle's own mark, vectorised
-    (the watchdog asks it for every vehicle after every read of the links)."""
+    (the watchdog asks it for every vehicle after every read of the links).
+
+    The vehicles noted together share one mark, so it is kept once: a poll measures the marks still
+    in use (a few dozen: the polls of the last heartbeat interval) rather than one per vehicle."""
 
     def __init__(self, clock: FleetClock) -> None:
         self.clock = clock
         n = len(clock._index)
-        self._rows = np.zeros((n, n))
+        self._marks: dict[int, np.ndarray] = {}
+        """The fleet's progress at each note still some vehicle's mark, by the note's number."""
+        self._mark_of = np.full(n, -1)
+        """The number of each vehicle's mark (-1: never noted)."""
+        self._notes = 0
         self.noted = np.zeros(n, dtype=bool)
 
     def note(self, sysids: Iterable[int]) -> None:
-        rows = self.clock.columns(sysids)
-        self._rows[rows] = self.clock._progress
+        index = self.clock._index
+        rows = [index[s] for s in sysids if s in index]
+        if not rows:
+            return
+        self._marks[self._notes] = self.clock._progress.copy()
+        self._mark_of[rows] = self._notes
+        self._notes += 1
         self.noted[rows] = True
 
     def moved(self, among: Iterable[int]) -> dict[int, float]:
         """For every noted vehicle, how far the clocks of ``among`` moved since its mark."""
-        moved = _robust_max((self.clock._progress[None, :] - self._rows)[:, self.clock.columns(among)])
-        return {s: float(moved[k]) for s, k in self.clock._index.items() if self.noted[k]}
+        moved = self.moved_array(among)
+        sysids = list(self.clock._index)
+        noted = np.flatnonzero(self.noted).tolist()
+        return {sysids[k]: v for k, v in zip(noted, moved[noted].tolist(), strict=True)}
+
+    def moved_array(self, among: Iterable[int]) -> np.ndarray:
+        """``moved`` as an array in the clock's order of vehicles (0 for those never noted)."""
+        out = np.zeros(len(self.noted))
+        noted = np.flatnonzero(self.noted)
+        if noted.size == 0:
+            return out
+        used, which = np.unique(self._mark_of[noted], return_inverse=True)
+        live = used.tolist()
+        if len(self._marks) > len(live):
+            self._marks = {k: self._marks[k] for k in live}
+        marks = np.stack([self._marks[k] for k in live])
+        per_mark = _robust_max((self.clock._progress[None, :] - marks)[:, self.clock.columns(among)])
+        out[noted] = per_mark[which]
+        return out
 
 
 def _robust_max(moves: np.ndarray) -> np.ndarray:

@@ -4,14 +4,16 @@ from __future__ import annotations
 
 import contextlib
 import select
+import selectors
 import time
 from collections.abc import Callable, Iterable
 
 from pymavlink import mavutil
 
 from planner.mavlink import signing
+from planner.mavlink.frames import split_datagram
 from planner.mavlink.peer import pin_peer
-from planner.mavlink.protocol import GCS_COMPONENT, Message, mav
+from planner.mavlink.protocol import GCS_COMPONENT, Message
 from planner.mavlink.signing import SigningKey
 
 MAX_MESSAGES_PER_POLL = 500
@@ -93,6 +95,7 @@ class Link:
     def receive(self) -> list[Message]:
         out: list[Message] = []
         udp = self.udp
+        peer, tap, last_seq = self.peer, self.tap, self._last_seq
         for _ in range(MAX_MESSAGES_PER_POLL):
             try:
                 got = self._datagram() if udp else self.conn.recv_msg()
@@ -105,22 +108,19 @@ class Link:
                 if msg.get_type() == "BAD_DATA":
                     self.bad += 1
                     continue
-                if self.peer is not None:
-                    self.peer.seen(msg)
-                self._count(msg)
-                if self.tap is not None:
-                    self.tap("in", self.sysid, bytes(msg.get_msgbuf()), time.time())
+                if peer is not None and peer.peer is None:  # pinned: nothing more to learn
+                    peer.seen(msg)
+                self.received += 1  # _count, inline: it runs for every frame
+                header = msg.get_header()
+                key = (header.srcSystem, header.srcComponent)
+                last = last_seq.get(key)
+                if last is not None:
+                    self.sequence_gaps += (header.seq - last - 1) % 256
+                last_seq[key] = header.seq
+                if tap is not None:
+                    tap("in", self.sysid, bytes(msg.get_msgbuf()), time.time())
                 out.append(msg)
         return out
-
-    def _count(self, msg: Message) -> None:
-        self.received += 1
-        key = (msg.get_srcSystem(), msg.get_srcComponent())
-        last = self._last_seq.get(key)
-        seq = msg.get_seq()
-        if last is not None:
-            self.sequence_gaps += (seq - last - 1) % 256
-        self._last_seq[key] = seq
 
     def _datagram(self) -> list[Message] | None:
         """The frames of one UDP datagram. A frame never spans datagrams, so a cut-off tail is dropped:
@@ -128,17 +128,14 @@ class Link:
         (fuzzing found a garbage datagram could keep the ground station deaf to a vehicle).
         pymavlink's per-connection bookkeeping (``post_message``) is skipped: nothing here reads it,
         and it was a fifth of the cost of a frame."""
-        data = self.conn.recv()
+        data = self.conn.recv() if self.peer is None else self.peer.datagram()
         if not data:
             return None
         if self.conn.first_byte:
             self.conn.auto_mavlink_version(data)
-        parser = self.conn.mav
-        msgs = parser.parse_buffer(data) or []
-        if parser.buf_len() > 0:
+        msgs, used = split_datagram(self.conn.mav, data)
+        if used < len(data):
             self.bad += 1
-            parser.buf, parser.buf_index = bytearray(), 0
-            parser.expected_length = mav.HEADER_LEN_V1 + 2
         return msgs
 
     def fileno(self) -> int | None:
@@ -148,6 +145,32 @@ class Link:
     def close(self) -> None:
         with contextlib.suppress(OSError):
             self.conn.close()
+
+
+class Poller:
+    """The links of a fleet registered once with the operating system's readiness API (epoll on
+    Linux), so that a poll costs in the links that have data rather than in all of them; with any
+    link other than UDP, ``wait_readable`` itself."""
+
+    def __init__(self, links: Iterable[Link]) -> None:
+        self.links = list(links)
+        self._selector: selectors.BaseSelector | None = None
+        if all(link.udp and link.fileno() is not None for link in self.links):
+            self._selector = selectors.DefaultSelector()
+            for link in self.links:
+                self._selector.register(link.fileno(), selectors.EVENT_READ, link)
+
+    def readable(self, timeout: float) -> list[Link]:
+        """What ``wait_readable(links, timeout)`` returns, in any order."""
+        if self._selector is None:
+            return wait_readable(self.links, timeout)
+        if not self.links:
+            return []
+        return [key.data for key, _ in self._selector.select(timeout)]
+
+    def close(self) -> None:
+        if self._selector is not None:
+            self._selector.close()
 
 
 def wait_readable(links: Iterable[Link], timeout: float) -> list[Link]:
