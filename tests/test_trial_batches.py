@@ -43,7 +43,8 @@ def test_trial_t_of_seed_s_is_the_same_trial_in_a_longer_run(paper4):
 PINNED = {
     # (engine, dispatch, stop mode): trial 0 of seed 1 on paper-4-sources, as main computed it
     ("improved", "synchronous", "requirement"): (0.04393407272476597, 38, 5690.5306245869, 1950),
-    ("improved", "asynchronous", "mission"): (0.04122960382502527, 39, 5315.75748872041, 2049),
+    # (the coverage detour's fix of session 11, 5f7d9d3, changed this one: a cell it used to give up)
+    ("improved", "asynchronous", "mission"): (0.04150766560188726, 39, 5376.569278646703, 2038),
     ("improved-paper", "synchronous", "requirement"): (0.12625697726909993, 13, 8247.7131553674, 700),
 }
 
