@@ -34,7 +34,15 @@ IDEAL = SensorModel()
 DEFAULT_FLIGHT = Flight()
 
 
-def fleet(sensor=IDEAL, navigation=None, time_stepped=None, flight=DEFAULT_FLIGHT, seed=0, field=PLUME):
+def fleet(
+    sensor=IDEAL,
+    navigation=None,
+    time_stepped=None,
+    flight=DEFAULT_FLIGHT,
+    seed=0,
+    field=PLUME,
+    asynchronous=False,
+):
     return SimFleet(
         field,
         sensor,
@@ -43,6 +51,7 @@ def fleet(sensor=IDEAL, navigation=None, time_stepped=None, flight=DEFAULT_FLIGH
         flight=flight,
         navigation=navigation,
         time_stepped=time_stepped,
+        asynchronous=asynchronous,
     )
 
 
@@ -187,16 +196,7 @@ def test_the_time_stepped_world_is_seeded() -> None:
 
 
 def asynchronous(sensor=IDEAL, navigation=None, flight=DEFAULT_FLIGHT, seed=0, field=PLUME) -> SimFleet:
-    return SimFleet(
-        field,
-        sensor,
-        1.0,
-        np.random.default_rng(seed),
-        flight=flight,
-        navigation=navigation,
-        time_stepped=True,
-        asynchronous=True,
-    )
+    return fleet(sensor, navigation, True, flight, seed, field, asynchronous=True)
 
 
 @pytest.mark.parametrize("how", ["mean", "settled"])
