@@ -12,7 +12,6 @@ from collections.abc import Iterator
 import pytest
 from pymavlink.dialects.v20 import all as DIALECT
 
-from planner.fleets.mavlink import POLL_EVERY_WALL_S, poll_every_s
 from planner.mavlink import link as link_module
 from planner.mavlink.link import Link, Poller
 
@@ -84,11 +83,3 @@ def test_a_link_that_is_not_udp_is_always_worth_reading(sender: socket.socket) -
         udp.close()
         tcp.close()
         server.close()
-
-
-def test_a_smaller_fleet_is_polled_proportionally_more_often() -> None:
-    """The 20 ms between polls is for 250 vehicles; at a speed-up each millisecond a reading waits
-    is that many of its vehicle hovering, so 50 vehicles are polled every 4 ms."""
-    assert poll_every_s(250) == poll_every_s(1000) == POLL_EVERY_WALL_S == 0.02
-    assert poll_every_s(50) == pytest.approx(0.004)
-    assert poll_every_s(1) < poll_every_s(16) < poll_every_s(50)

@@ -48,10 +48,7 @@ sped-up fleet has frames arriving every tenth of a millisecond, and polled as fa
 two thousand polls a generation of 250 vehicles read two dozen frames each and took most of the
 ground station's CPU (docs/ground-station.md, "Capacity"). Nothing is timed by the poll: every
 duration is on the vehicles' clocks, stamped by their own frames, so this only delays what the
-ground station sees by up to 20 ms, as a busy machine would. That is for a fleet of
-``PACED_FLEET``: a smaller one is polled proportionally more often (``poll_every_s``), since at a
-speed-up each millisecond a reading waits in a socket is that many of the vehicle hovering."""
-PACED_FLEET = 250
+ground station sees by up to 20 ms, as a busy machine would."""
 MOST_LOST = 0.5
 """Losing the link to more than this fraction of the vehicles at once ends the mission (all home)."""
 WALL_CAP_FACTOR = 3.0
@@ -79,12 +76,6 @@ class FleetEvents:
         self.lines.append(text)
         if self.sink is not None:
             self.sink(text)
-
-
-def poll_every_s(vehicles: int) -> float:
-    """The least wall time between two polls for a fleet of ``vehicles``: ``POLL_EVERY_WALL_S`` at
-    ``PACED_FLEET`` and above, proportionally less below (4 ms for 50 vehicles)."""
-    return POLL_EVERY_WALL_S * min(1.0, vehicles / PACED_FLEET)
 
 
 class MavlinkFleet:
@@ -164,7 +155,6 @@ class MavlinkFleet:
         self._last_gcs_heartbeat = -math.inf
         self._last_read_done: float | None = None
         self._last_poll = -math.inf
-        self.poll_every_s = poll_every_s(len(self.links))
         self.asynchronous = asynchronous
         self._legs: dict[int, Leg] = {}
         """Asynchronous: each vehicle's leg not yet reported (flying, or done and waiting its turn)."""
@@ -262,11 +252,11 @@ class MavlinkFleet:
     def pump(self, timeout: float = POLL_WALL_S) -> None:
         """Read every link with data (waiting up to ``timeout``), heartbeat, and check every vehicle.
 
-        A poll starts no sooner than ``poll_every_s`` after the last one began: a rate limit
+        A poll starts no sooner than ``POLL_EVERY_WALL_S`` after the last one began: a rate limit
         (frames wait in the sockets meanwhile), not a wait for anything; the waits are the callers'
         conditions, checked after every poll."""
         called = time.monotonic()
-        rest = self.poll_every_s - (called - self._last_poll)
+        rest = POLL_EVERY_WALL_S - (called - self._last_poll)
         if rest > 0:
             time.sleep(rest)
         self._last_poll = time.monotonic()
