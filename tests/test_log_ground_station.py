@@ -96,9 +96,11 @@ def test_every_frame_sent_and_received_is_in_the_log_byte_for_byte(flown):
         assert len(got) == link.received and link.bad == 0, sysid
         # ... and those are the mock's frames, byte for byte and in order. A frame the mock sent and the
         # log lacks was lost before the ground station's socket (a full UDP buffer on a loaded machine:
-        # the link counts it as a sequence gap) or sent after the link was closed (the tail).
+        # the link counts it as a sequence gap) or sent after the link was closed (the tail). The
+        # sequence is 8 bits: a run of lost frames is counted modulo 256 (CI once lost 647, counted 391).
         skipped, tail = _subsequence(got, rec.sent)
-        assert skipped == link.sequence_gaps, (sysid, skipped, link.sequence_gaps)
+        assert skipped >= link.sequence_gaps, (sysid, skipped, link.sequence_gaps)
+        assert (skipped - link.sequence_gaps) % 256 == 0, (sysid, skipped, link.sequence_gaps)
         assert len(got) + skipped + tail == len(rec.sent) == rec.link.stats.sent
         assert skipped < len(got), (sysid, skipped, len(got))  # a loaded machine loses some, not most
         # MCAP sequence = MAVLink sequence, and the ground station's sequence numbers advance by one

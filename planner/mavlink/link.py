@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import select
 import selectors
+import socket
 import time
 from collections.abc import Callable, Iterable
 
@@ -18,6 +19,12 @@ from planner.mavlink.signing import SigningKey
 
 MAX_MESSAGES_PER_POLL = 500
 """Bound on what one poll reads from one link, so one flooded link cannot starve the others."""
+
+RECEIVE_BUFFER_BYTES = 1 << 20
+"""Asked of the kernel for each vehicle's UDP socket (it grants at most ``net.core.rmem_max``): the
+default 208 KiB holds a few hundred datagrams, which a vehicle at a test speed-up fills while a busy
+machine keeps the ground station off the core for a fraction of a second; the frames after that are
+lost. Memory is used only while the ground station is behind."""
 
 
 Tap = Callable[[str, int, bytes, float], None]
@@ -55,7 +62,8 @@ class Link:
         self.received = 0
         """Frames delivered (after signing and peer checks)."""
         self.sequence_gaps = 0
-        """Frames missing between consecutive sequence numbers of one sender: lost on the way."""
+        """Frames missing between consecutive sequence numbers of one sender: lost on the way. The
+        sequence is 8 bits, so a run of lost frames counts modulo 256 (256 lost in a row count 0)."""
         self._last_seq: dict[tuple[int, int], int] = {}
         self.signed = signing_key is not None
         if signing_key is not None:
@@ -63,6 +71,9 @@ class Link:
         self.peer = pin_peer(self.conn)
         """Drops datagrams from any address but the vehicle's (planner/mavlink/peer.py)."""
         self.udp = isinstance(self.conn, mavutil.mavudp)
+        if self.udp:
+            with contextlib.suppress(OSError):
+                self.conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECEIVE_BUFFER_BYTES)
 
     @property
     def rejected(self) -> int:
