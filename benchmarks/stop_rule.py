@@ -48,20 +48,21 @@ def main() -> None:
     if args.dispatch is not None:
         cells = {name: with_dispatch(m, args.dispatch) for name, m in cells.items()}
     start = time.perf_counter()
-    results = run_cells(cells, args.trials, args.seed, args.jobs, stop_mode="mission")
     how = "" if args.dispatch is None else f", {args.dispatch} dispatch"
     print(f"{args.trials} trials per scenario, seed {args.seed}, layouts of seed {args.layout_seed}{how}")
     columns = f"{'success':>8} {'95% CI':>13} {'found h':>8} {'stop h':>8} {'overrun':>8} {'covered h':>9}"
-    print(f"{'scenario':58} {columns}")
+    print(f"{'scenario':58} {columns}", flush=True)
     worst_rate, overruns = 1.0, []
-    for name, trials in results.items():
+    for name, mission in cells.items():  # one at a time, each printed as it ends: a long run says what it has
+        trials = run_cells({name: mission}, args.trials, args.seed, args.jobs, stop_mode="mission")[name]
         s = summarise("improved", trials)
         worst_rate = min(worst_rate, s.success_rate)
         overruns.append(s.median_overrun or float("nan"))
         low, high = s.success_rate_ci95
         print(
             f"{name[:58]:58} {s.success_rate:8.0%} {low:6.0%}-{high:<6.0%} {_h(s.median_found_time_h)} "
-            f"{_h(s.median_search_time_h)} {_ratio(s.median_overrun)} {_h(s.median_covered_time_h, 9)}"
+            f"{_h(s.median_search_time_h)} {_ratio(s.median_overrun)} {_h(s.median_covered_time_h, 9)}",
+            flush=True,
         )
     print(
         f"worst strict success {worst_rate:.0%}; scenarios with overrun <= 1.3: "
