@@ -8,6 +8,7 @@ import selectors
 import socket
 import time
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 from pymavlink.dialects.v20 import all as DIALECT
@@ -83,3 +84,27 @@ def test_a_link_that_is_not_udp_is_always_worth_reading(sender: socket.socket) -
         udp.close()
         tcp.close()
         server.close()
+
+
+def test_a_burst_a_busy_ground_station_did_not_read_in_time_is_not_lost(sender: socket.socket) -> None:
+    """600 frames arrive while nobody reads (a loaded machine keeps the ground station off the core):
+    the default 208 KiB socket buffer holds fewer than 300 of them; the link's holds them all."""
+    rmem_max = (
+        int(Path("/proc/sys/net/core/rmem_max").read_text()) if Path("/proc/sys/net/core").exists() else 0
+    )
+    if rmem_max < link_module.RECEIVE_BUFFER_BYTES:
+        pytest.skip(f"the kernel grants at most {rmem_max} bytes of receive buffer")
+    link = Link("udpin:127.0.0.1:0", 255)
+    try:
+        address = link.conn.port.getsockname()
+        mav = DIALECT.MAVLink(None, 1, 1)
+        for seq in range(600):
+            mav.seq = seq % 256  # pack() leaves the sequence to send(): set it as send() would
+            sender.sendto(bytes(DIALECT.MAVLink_heartbeat_message(2, 3, 81, 4, 4, 3).pack(mav)), address)
+        got: list[str] = []
+        deadline = time.monotonic() + 10.0
+        while len(got) < 600 and time.monotonic() < deadline:
+            got += [m.get_type() for m in link.receive()]
+        assert (len(got), set(got), link.sequence_gaps) == (600, {"HEARTBEAT"}, 0)
+    finally:
+        link.close()
