@@ -342,6 +342,28 @@ def test_a_port_taken_after_the_check_is_reported_by_the_writer_and_leaves_no_lo
     assert not path.exists()
 
 
+def test_every_vehicles_map_channel_is_advertised_before_any_vehicle_is_heard(tmp_path):
+    """A client that connects as soon as the live view listens is told of every vehicle's fix in the
+    first advertise: channels made later raced the client's subscription in foxglove-sdk 0.30.3
+    ("Unknown channel ID"), and the vehicle was missing from the map for that client."""
+    from planner import __version__
+    from planner.log.live import LiveAddress
+    from planner.log.process import LogProcess
+    from planner.log.records import RunInfo, fix_topic
+
+    mission = load_mission(MISSION)
+    info = RunInfo(1, (3, 1, 7), __version__, str(MISSION), "2026-01-01T00:00:00Z")
+    port = _free_port()
+    with LogProcess(
+        tmp_path / "flight.mcap", mission, MISSION.read_text(), info, live=LiveAddress("127.0.0.1", port)
+    ):
+        ws = connect(f"ws://127.0.0.1:{port}", subprotocols=SUBPROTOCOLS, open_timeout=30)  # type: ignore[arg-type]
+        with ws:
+            client = Client(ws)
+            first = next(data for kind, data in client.events(time.monotonic() + 30) if kind == "advertise")
+    assert {fix_topic(s) for s in (1, 3, 7)} <= set(first), first
+
+
 def test_the_shipped_layout_is_json_and_names_only_topics_the_live_view_serves(live_run):
     layout = json.loads((ROOT / "docs" / "foxglove-layout.json").read_text())
     panels = layout["configById"]

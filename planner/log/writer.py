@@ -54,6 +54,8 @@ class LogError(RuntimeError):
 class LiveSink(Protocol):
     """Where every message the log writes is also sent (``planner.log.live.FoxgloveSink``)."""
 
+    def declare(self, topic: str, schema_name: str, schema_data: bytes, encoding: str) -> object: ...
+
     def publish(
         self, topic: str, schema_name: str, schema_data: bytes, encoding: str, data: bytes, log_ns: int
     ) -> None: ...
@@ -180,6 +182,13 @@ class MissionLog:
         self._writer.add_metadata(r.PARAMETERS_METADATA, _parameters(mission))
         self._map((), now)
         self._writer.flush()
+        if live is not None:
+            # every vehicle's map channel exists before the live view listens: foxglove-sdk 0.30.3
+            # answers "Unknown channel ID" to a client that subscribes to a channel created while
+            # it connects (vehicle 1's fix once in CI and in 1 of 8 runs here): that client never sees it
+            fix_schema = json.dumps(r.LOCATION_FIX_SCHEMA).encode()
+            for sysid in info.vehicles:
+                live.declare(r.fix_topic(sysid), r.LOCATION_FIX_SCHEMA["title"], fix_schema, "json")
 
     # -- Ctrl-C never lands inside a write -------------------------------------------------------
 
