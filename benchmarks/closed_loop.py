@@ -16,7 +16,8 @@ median and largest wall time, median mission time (the vehicles' clock), the ach
 the flight time (first takeoff to last landing) and the last declaration's mission time with their
 quartiles, the share of the vehicles' search time spent hovering while waiting for the next target
 (``hover_share``, to the target's confirmation on the vehicle's 2 Hz stream: an upper bound; and
-``hover_share_until_sent``, to the vehicle's own time when the target went out: a lower bound), the
+``hover_share_until_sent``, to the vehicle's own time when the target went out: a lower bound; and
+of that, ``hover_share_waiting_for_others``, the wait for other vehicles' readings alone), the
 flight time outside the mission time (the takeoff, the return and the landing), the ground
 station's own time from a report to the next targets sent (wall clock, p50 and p99: at speed-up S
 each millisecond of it is S of the vehicles hovering), and the lowest battery any vehicle landed
@@ -104,6 +105,9 @@ def describe(seed: int, data: dict | None, wall: float) -> str:
     waiting = "-" if hover is None else f"{hover:.0%}"
     if hover is not None and sent is not None:
         waiting = f"{sent:.0%}-{hover:.0%}"
+    others = data.get("hover_share_waiting_for_others")
+    if others is not None:
+        waiting += f" (for others {others:.1%})"
     think = (data.get("ground_station_latency") or {}).get("report_to_targets")
     thinking = "-" if think is None else f"{think['p50_ms']:.0f}/{think['p99_ms']:.0f} ms"
     return (
@@ -140,7 +144,7 @@ def missions(args: argparse.Namespace) -> None:
         flush=True,
     )
     walls, times, paces, successes = [], [], [], 0
-    flights, lasts, batteries, hovers, sents, thinks, ends = [], [], [], [], [], [], []
+    flights, lasts, batteries, hovers, sents, others, thinks, ends = [], [], [], [], [], [], [], []
     for seed in range(args.first_seed, args.first_seed + args.missions):
         data, wall = run_mission(args.mission, seed, args.speedup, args.hogs, args.dispatch)
         print(describe(seed, data, wall), flush=True)
@@ -164,6 +168,8 @@ def missions(args: argparse.Namespace) -> None:
             hovers.append(100 * data["hover_share"])
         if data.get("hover_share_until_sent") is not None:
             sents.append(100 * data["hover_share_until_sent"])
+        if data.get("hover_share_waiting_for_others") is not None:
+            others.append(100 * data["hover_share_waiting_for_others"])
         think = (data.get("ground_station_latency") or {}).get("report_to_targets")
         if think is not None:
             thinks.append((think["p50_ms"], think["p99_ms"]))
@@ -196,6 +202,8 @@ def missions(args: argparse.Namespace) -> None:
         )
     if sents:
         print(f"  to the target sent (lower bound): {quartiles(sents)} %")
+    if others:
+        print(f"  of which waiting for other vehicles' readings: {quartiles(others)} %")
     if thinks:
         p50 = statistics.median(t[0] for t in thinks)
         p99 = statistics.median(t[1] for t in thinks)

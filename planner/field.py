@@ -107,6 +107,7 @@ class FieldResult:
             "dispatch": mission.algorithm.dispatch,
             "hover_share": self.fleet.hover_share(),
             "hover_share_until_sent": self.fleet.hover_share_until_sent(),
+            "hover_share_waiting_for_others": self.fleet.hover_share_waiting_for_others(),
             "ground_station_latency": self.fleet.latency.summary(),
             "last_declaration_s": self.last_declaration_s(),
             "coverage": None

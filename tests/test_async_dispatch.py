@@ -175,6 +175,9 @@ def test_against_the_mock_an_asynchronous_mission_declares_the_simulated_sources
     # seconds at speed-up 50 (about 10%), and the 2 Hz confirmation stream's delay
     assert data["hover_share"] is not None and data["hover_share"] < 0.25
     assert 0.0 < data["hover_share_until_sent"] < data["hover_share"]  # the bounds bracket it
+    # of the lower bound, the wait for other vehicles' legs due earlier: part of it, and not all
+    # (the ground station's pace and the telemetry at speed-up 50 are the rest)
+    assert 0.0 <= data["hover_share_waiting_for_others"] < data["hover_share_until_sent"]
     simulated = run_trial(mission, seed=1, trial=0, stop_mode="mission")
     assert simulated.success
     flown = np.array([[s["x"], s["y"]] for s in data["sources"]])

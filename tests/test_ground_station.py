@@ -58,6 +58,8 @@ def test_closed_loop_declares_what_the_in_process_simulation_declares(mission, m
     gap = np.linalg.norm(flown[:, None] - expected[None], axis=-1).min(axis=1)
     assert (gap <= mission.flight.arrival_tolerance).all(), (flown, expected)
     assert data["mission_time_s"] > 0 and data["generations"] == simulated.generations
+    # synchronous: every generation waits for its slowest vehicle, and that wait is part of the hover
+    assert 0.0 < data["hover_share_waiting_for_others"] <= data["hover_share_until_sent"]
     refusals = [e for e in events if "refused MAV_CMD_COMPONENT_ARM_DISARM (MAV_RESULT_FAILED)" in e]
     assert refusals and any("Need Position Estimate" in r for r in refusals)
     # every vehicle came home: RTL, landed, disarmed

@@ -176,6 +176,15 @@ class MavlinkFleet:
         self.waited_to_send_s = 0.0
         """The same, to the vehicle's own latest time when its next target went out (a lower bound:
         the confirmation comes on a 2 Hz stream while the vehicle already flies)."""
+        self.waited_for_others_s = 0.0
+        """Vehicles' seconds from the poll that saw a nest reading done to the poll that told the
+        engine of it: the wait for the slowest of the generation (synchronous) or for legs due
+        earlier (asynchronous), without the ground station's and the link's own delay."""
+        self._seen_done_s: dict[int, float] = {}
+        """Each vehicle's own time at the poll that saw its open leg done."""
+        self._waited_for_others: dict[int, float] = {}
+        """Each reported vehicle's wait for the others, counted when its next target goes out (the
+        legs ``waited_to_send_s`` counts, so the one is part of the other)."""
         self._leg_speeds: dict[int, float | None] = {}
         """DO_CHANGE_SPEED sent with each vehicle's current target (``_speed_for``)."""
         self._legs_flown: dict[int, int] = {}
@@ -511,6 +520,7 @@ class MavlinkFleet:
             done_s = self._done_for_send.pop(rid, None)
             if done_s is not None and now >= done_s:
                 self.waited_to_send_s += now - done_s
+                self.waited_for_others_s += self._waited_for_others.pop(rid, 0.0)
             if self.asynchronous:
                 self.schedule.start(rid, goal_local)
             flown = self._legs_flown.get(rid, 0)
@@ -584,6 +594,7 @@ class MavlinkFleet:
                     self._send_target(rid, leg.goal)
                 if leg.done_s is not None and not was_done:
                     self._read_wall[rid] = time.monotonic()
+                    self._seen_done_s[rid] = tracker.time_s or leg.done_s
                 if leg.confirmed and not was_confirmed:
                     self.counts["targets_confirmed"] += 1
                     sent = self._sent_wall.pop(rid, None)
@@ -628,6 +639,10 @@ class MavlinkFleet:
         )
         for rid in done:
             self._done_s[rid] = self._done_for_send[rid] = legs[rid].done_s
+            seen = self._seen_done_s.pop(rid, None)
+            now_s = self.trackers[rid].time_s
+            if seen is not None and now_s is not None:
+                self._waited_for_others[rid] = max(0.0, now_s - seen)
             leg = legs[rid]
             self.flying_s += leg.done_s - (leg.start_s if leg.confirmed_s is None else leg.confirmed_s)
         if dropped is None:
@@ -664,6 +679,12 @@ class MavlinkFleet:
         a lower bound, short of the truth by the link and at most one telemetry interval."""
         total = self.flying_s + self.waited_s
         return None if total <= 0 else self.waited_to_send_s / total
+
+    def hover_share_waiting_for_others(self) -> float | None:
+        """The part of ``hover_share_until_sent`` spent waiting for other vehicles' readings (issue
+        16's measure): the rest is the ground station's pace and the link, in vehicle seconds."""
+        total = self.flying_s + self.waited_s
+        return None if total <= 0 else self.waited_for_others_s / total
 
     def _nest_position(self, rid: int, leg: Leg) -> tuple[float, float]:
         """Where the engine is told the nest is: the target the vehicle held within the arrival
