@@ -342,11 +342,12 @@ def test_a_port_taken_after_the_check_is_reported_by_the_writer_and_leaves_no_lo
     assert not path.exists()
 
 
-def test_every_vehicles_map_channel_is_advertised_before_any_vehicle_is_heard(tmp_path):
-    """A client that connects as soon as the live view listens is told of every vehicle's fix in the
-    first advertise: channels made later raced the client's subscription in foxglove-sdk 0.30.3
-    ("Unknown channel ID"), and the vehicle was missing from the map for that client."""
+def test_the_planners_and_every_vehicles_map_channels_are_advertised_before_anything_is_logged(tmp_path):
+    """A client that connects as soon as the live view listens is told of the planner's channels and
+    every vehicle's fix in the first advertise: channels made later raced the client's subscription
+    in foxglove-sdk 0.30.3 ("Unknown channel ID"), and that client never got them."""
     from planner import __version__
+    from planner.log import records as r
     from planner.log.live import LiveAddress
     from planner.log.process import LogProcess
     from planner.log.records import RunInfo, fix_topic
@@ -361,7 +362,8 @@ def test_every_vehicles_map_channel_is_advertised_before_any_vehicle_is_heard(tm
         with ws:
             client = Client(ws)
             first = next(data for kind, data in client.events(time.monotonic() + 30) if kind == "advertise")
-    assert {fix_topic(s) for s in (1, 3, 7)} <= set(first), first
+    planner = {r.EVENT_TOPIC, r.GENERATION_TOPIC, r.RESULT_TOPIC, r.MAP_TOPIC}
+    assert {fix_topic(s) for s in (1, 3, 7)} | planner <= set(first), first
 
 
 def test_the_shipped_layout_is_json_and_names_only_topics_the_live_view_serves(live_run):

@@ -183,12 +183,15 @@ class MissionLog:
         self._map((), now)
         self._writer.flush()
         if live is not None:
-            # every vehicle's map channel exists before the live view listens: foxglove-sdk 0.30.3
-            # answers "Unknown channel ID" to a client that subscribes to a channel created while
-            # it connects (vehicle 1's fix once in CI and in 1 of 8 runs here): that client never sees it
-            fix_schema = json.dumps(r.LOCATION_FIX_SCHEMA).encode()
-            for sysid in info.vehicles:
-                live.declare(r.fix_topic(sysid), r.LOCATION_FIX_SCHEMA["title"], fix_schema, "json")
+            # every channel known in advance exists before the live view listens: foxglove-sdk 0.30.3
+            # answers "Unknown channel ID" to a client that subscribes at once to a channel made
+            # while it is connected (1 run in 2 here under load: an event, generation or result
+            # channel, a vehicle's fix), and that client never gets the channel (docs/live.md)
+            known = [(r.EVENT_TOPIC, r.EVENT_SCHEMA), (r.GENERATION_TOPIC, r.GENERATION_SCHEMA)]
+            known += [(r.RESULT_TOPIC, r.RESULT_SCHEMA)]
+            known += [(r.fix_topic(sysid), r.LOCATION_FIX_SCHEMA) for sysid in info.vehicles]
+            for topic, schema in known:
+                live.declare(topic, schema["title"], json.dumps(schema).encode(), "json")
 
     # -- Ctrl-C never lands inside a write -------------------------------------------------------
 
