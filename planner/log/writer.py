@@ -185,7 +185,7 @@ class MissionLog:
         if live is not None:
             # every channel known in advance exists before the live view listens: foxglove-sdk 0.30.3
             # answers "Unknown channel ID" to a client that subscribes at once to a channel made
-            # while it is connected (1 run in 2 here under load: an event, generation or result
+            # while it is connected (4 runs in 6 here under load: an event, generation or result
             # channel, a vehicle's fix), and that client never gets the channel (docs/live.md)
             known = [(r.EVENT_TOPIC, r.EVENT_SCHEMA), (r.GENERATION_TOPIC, r.GENERATION_SCHEMA)]
             known += [(r.RESULT_TOPIC, r.RESULT_SCHEMA)]
