@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from closed_loop_sites import write_quick_site
 
 from planner.experiments.montecarlo import run_trial
 from planner.field import fly
@@ -18,12 +19,17 @@ from sitl_mock.autopilot import AutopilotConfig
 from sitl_mock.fleet import FleetConfig, fleet_from_mission
 
 ROOT = Path(__file__).resolve().parent.parent
-SITE = ROOT / "tests" / "data" / "gs-two-sources.toml"
 
 
 @pytest.fixture
-def mission():
-    return load_mission(SITE)
+def quick_site(tmp_path):
+    """The closed-loop site, flown at 3 m/s with a stall backstop of 15 (tests/closed_loop_sites.py)."""
+    return write_quick_site(tmp_path)
+
+
+@pytest.fixture
+def mission(quick_site):
+    return load_mission(quick_site)
 
 
 @pytest.fixture
@@ -75,7 +81,7 @@ def test_vehicles_killed_mid_mission_are_reported_lost_and_the_rest_finish(missi
         if generation.targets.generation == 3:
             for sysid in killed:
                 mock.kill(sysid)
-            mock.cut_link(5, 300.0)  # simulated seconds (3 s of wall time): lost, then heard again
+            mock.cut_link(5, 60.0)  # simulated seconds, 12 heartbeat timeouts: lost, then heard again
 
     events: list[str] = []
     result = fly(
@@ -91,7 +97,7 @@ def test_vehicles_killed_mid_mission_are_reported_lost_and_the_rest_finish(missi
     assert any("vehicle 5: heard again" in e for e in events)
 
 
-def test_planner_run_with_embedded_mock_vehicles_writes_its_result(tmp_path):
+def test_planner_run_with_embedded_mock_vehicles_writes_its_result(tmp_path, quick_site):
     out = tmp_path / "result.json"
     run = subprocess.run(
         [
@@ -99,7 +105,7 @@ def test_planner_run_with_embedded_mock_vehicles_writes_its_result(tmp_path):
             "-m",
             "planner.cli",
             "run",
-            str(SITE),
+            str(quick_site),
             "--seed",
             "3",
             "--result",
@@ -170,11 +176,12 @@ def test_the_main_job_with_fifty_mock_vehicles():
     assert data["success"] and len(data["sources"]) == 4 and data["vehicles_lost"] == [], data
 
 
-def test_ctrl_c_stops_the_search_and_brings_the_vehicles_home(tmp_path, signal_mid_run):
+def test_ctrl_c_stops_the_search_and_brings_the_vehicles_home(tmp_path, quick_site, signal_mid_run):
     import signal
 
     out = tmp_path / "result.json"
-    status, rest = signal_mid_run([SITE, "--result", out, "--log", tmp_path / "run.mcap"], signal.SIGINT)
+    args = [quick_site, "--result", out, "--log", tmp_path / "run.mcap"]
+    status, rest = signal_mid_run(args, signal.SIGINT)
     assert status == 130, rest
     assert "interrupted: bringing the vehicles home" in rest and "returning 16 vehicle(s) to launch" in rest
     data = json.loads(out.read_text())
