@@ -14,13 +14,20 @@ import time
 from pathlib import Path
 
 import pytest
+from closed_loop_sites import QUICK_STALL, quick_site_text, write_quick_site
 from mcap.reader import make_reader
 
 from planner.log import LogError
 from planner.log.reader import read_log
 
 ROOT = Path(__file__).resolve().parent.parent
-SITE = ROOT / "tests" / "data" / "gs-two-sources.toml"
+
+
+def _site(log_path: Path, stall_generations: int = QUICK_STALL) -> Path:
+    """The closed-loop site at 3 m/s with a stall backstop of 15 (tests/closed_loop_sites.py),
+    beside the log: the same vehicles, sources and engine as gs-two-sources.toml, a shorter mission.
+    (A stall backstop of 15 cannot end a mission before generation 10.)"""
+    return write_quick_site(log_path.parent, stall_generations=stall_generations)
 
 
 def _children(pid: int) -> list[int]:
@@ -104,7 +111,17 @@ def _killed_run(log_path: Path, kill_writer: bool) -> None:
     """`planner run --log` SIGKILLed once its log on disk holds 10 generations (with its log
     writer process, or without)."""
     child = subprocess.Popen(
-        [sys.executable, "-m", "planner.cli", "run", str(SITE), "--seed", "2", "--log", str(log_path)],
+        [
+            sys.executable,
+            "-m",
+            "planner.cli",
+            "run",
+            str(_site(log_path)),
+            "--seed",
+            "2",
+            "--log",
+            str(log_path),
+        ],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         text=True,
@@ -146,7 +163,7 @@ def test_a_sigkilled_planner_and_log_writer_leave_a_log_that_replays_as_truncate
     assert log.truncated and not log.indexed
     # the time-based flush: what was in the file before the kill is still there
     assert len(log.generations) >= 10, len(log.generations)
-    assert log.run is not None and log.mission_text == SITE.read_text()
+    assert log.run is not None and log.mission_text == quick_site_text()
 
     replay = _planner("replay", str(log_path), "--json", "--verify")
     assert replay.returncode == 3, replay.stderr  # 3: an incomplete log, summarised as far as it goes
@@ -183,7 +200,7 @@ def test_a_sigkilled_planner_leaves_a_complete_log_written_by_its_writer_process
 
 def test_ctrl_c_finishes_the_log_with_its_summary(tmp_path, signal_mid_run):
     log_path = tmp_path / "interrupted.mcap"
-    status, rest = signal_mid_run([SITE, "--seed", "4", "--log", log_path], signal.SIGINT)
+    status, rest = signal_mid_run([_site(log_path), "--seed", "4", "--log", log_path], signal.SIGINT)
     assert status == 130, rest
     log = read_log(log_path)
     assert not log.truncated and log.indexed, log.problem
@@ -198,12 +215,18 @@ def test_ctrl_c_finishes_the_log_with_its_summary(tmp_path, signal_mid_run):
 
 
 def _run_until(
-    log_path: Path, seed: int, line_prefix: str, *options: str, retry: bool = False
+    log_path: Path,
+    seed: int,
+    line_prefix: str,
+    *options: str,
+    retry: bool = False,
+    stall_generations: int = QUICK_STALL,
 ) -> tuple[subprocess.Popen[str], list[int]] | None:
     """`planner run --log` started and read until it prints a line starting with ``line_prefix``;
     the process and its children (the mock vehicles, the log writer, multiprocessing's tracker).
     With ``retry``, None if the mission ended before that line instead of failing."""
-    run = ["run", str(SITE), "--seed", str(seed), "--log", str(log_path), *options]
+    site = _site(log_path, stall_generations)
+    run = ["run", str(site), "--seed", str(seed), "--log", str(log_path), *options]
     child = subprocess.Popen(
         [sys.executable, "-m", "planner.cli", *run],
         stdout=subprocess.DEVNULL,
@@ -221,10 +244,12 @@ def _run_until(
     return None
 
 
-def _signalled_run(log_path: Path, seed: int, line_prefix: str, sig: int) -> tuple[int, str]:
+def _signalled_run(
+    log_path: Path, seed: int, line_prefix: str, sig: int, stall_generations: int = QUICK_STALL
+) -> tuple[int, str]:
     """`planner run` sent ``sig`` when it prints ``line_prefix``; its exit status and the rest of its
     stderr, once every process it started has ended by itself (asserted, bounded)."""
-    started = _run_until(log_path, seed, line_prefix)
+    started = _run_until(log_path, seed, line_prefix, stall_generations=stall_generations)
     assert started is not None
     child, others = started
     try:
@@ -255,7 +280,10 @@ def test_sigterm_while_the_vehicles_are_brought_home_lets_them_land_then_ends_wi
     """Once the mission is over fly's SIGTERM handler is gone; planner run's own one notes the
     signal, so the homing goes on, the log is finished and every child ends."""
     log_path = tmp_path / "terminated-homing.mcap"
-    status, rest = _signalled_run(log_path, 3, "returning 16 vehicle(s) to launch", signal.SIGTERM)
+    # the search is not what this is about: a stall backstop of 5 ends it early, by itself
+    status, rest = _signalled_run(
+        log_path, 3, "returning 16 vehicle(s) to launch", signal.SIGTERM, stall_generations=5
+    )
     assert status == 143, rest[-2000:]
     assert "terminated (SIGTERM) after the mission" in rest
     log = read_log(log_path)
