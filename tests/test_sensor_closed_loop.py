@@ -34,8 +34,11 @@ def test_a_mission_with_the_mox_sensor_and_gps_error_completes_and_reports_path_
         navigation=NavigationModel(gps_error_m=0.3, gps_correlation_s=60.0),
     )
     flight = dataclasses.replace(base.flight, dwell_s=8.0, nest_reading="max", arrival_tolerance=1.0)
-    stop = dataclasses.replace(base.stop, stall_generations=6, max_generations=12)
-    mission = dataclasses.replace(base, simulation=sim, flight=flight, stop=stop)
+    stop = dataclasses.replace(base.stop, stall_generations=6, max_generations=8)
+    # 8 vehicles at 3 m/s (the site's 16 at 1 m/s, 12 generations: 50-80 s of wall time): the mock
+    # shares this process with the ground station, and each generation waits for its slowest vehicle
+    swarm = dataclasses.replace(base.swarm, robots=8, speed=3.0)
+    mission = dataclasses.replace(base, swarm=swarm, simulation=sim, flight=flight, stop=stop)
     result, reports, events, mock = fly_with_mocks(mission)
     assert mock.vehicles[1].autopilot.copter.config.gps_noise_m == 0.3  # the mission's navigation
     assert isinstance(mock.plume, PuffField) == (plume == "puff")  # and its plume
@@ -43,7 +46,8 @@ def test_a_mission_with_the_mox_sensor_and_gps_error_completes_and_reports_path_
     assert data["stopped_by"] != "error", events[-10:]
     assert data["vehicles_lost"] == [] and data["generations"] >= 2, (data["stopped_by"], events[-10:])
     searched = [r for r in reports[1:] if r.path is not None]
-    assert searched and all(len(r.path.readings) >= 16 * mission.flight.samples_per_nest for r in searched)
+    per_nest = mission.swarm.robots * mission.flight.samples_per_nest
+    assert searched and all(len(r.path.readings) >= per_nest for r in searched)
     for r in searched:
         assert set(r.path.robot_ids) == set(r.robot_ids)
         assert (r.path.readings >= 0).all()
