@@ -1,10 +1,12 @@
 """Trials per second of the in-process simulation on paper-4-sources (issue 2's target: 100 in < 1 s).
 
-    python benchmarks/simulate_speed.py [--repeats 7]
+    python benchmarks/simulate_speed.py [--repeats 7] [--trials 100] [--async-trials 10]
 
 Times ``run_trials`` (100 trials, improved CSA) in this process, with 1 process and with 2, several
 times each, and prints the medians and their ratio; the machine is shared, so medians, not minima.
-Also times the whole ``planner simulate`` command once per repeat (interpreter start-up included).
+Also times the whole ``planner simulate`` command once per repeat (interpreter start-up included),
+and ``--async-trials`` trials of survey-4-sources (the main job's site and asynchronous dispatch,
+with its mission stop) in 2 processes, as seconds a trial beside the synchronous ones.
 """
 
 from __future__ import annotations
@@ -20,17 +22,20 @@ from planner.experiments.montecarlo import run_trials
 from planner.mission import load_mission
 
 MISSION = Path(__file__).resolve().parent.parent / "missions" / "paper-4-sources.toml"
+SURVEY = MISSION.with_name("survey-4-sources.toml")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=7)
     parser.add_argument("--trials", type=int, default=100)
+    parser.add_argument("--async-trials", type=int, default=10)
     args = parser.parse_args()
-    mission = load_mission(MISSION)
+    mission, survey = load_mission(MISSION), load_mission(SURVEY)
     run_trials(mission, 4, seed=0, jobs=1)  # warm caches and imports
     walls: dict[int, list[float]] = {1: [], 2: []}
     command: list[float] = []
+    asynchronous: list[float] = []
     for r in range(args.repeats):
         for jobs in (1, 2):
             t = time.perf_counter()
@@ -56,6 +61,10 @@ def main() -> None:
             capture_output=True,
         )
         command.append(time.perf_counter() - t)
+        if args.async_trials:
+            t = time.perf_counter()
+            run_trials(survey, args.async_trials, seed=r, jobs=2, stop_mode="mission")
+            asynchronous.append(time.perf_counter() - t)
     for jobs, values in walls.items():
         m = statistics.median(values)
         print(
@@ -68,6 +77,14 @@ def main() -> None:
         f"whole 'planner simulate --trials {args.trials} --jobs 2' command: "
         f"median {statistics.median(command):.3f} s"
     )
+    if asynchronous:
+        per_trial = statistics.median(asynchronous) / args.async_trials
+        sync_per_trial = statistics.median(walls[2]) / args.trials
+        print(
+            f"{args.async_trials} trials of survey-4-sources (asynchronous dispatch, mission stop), "
+            f"2 processes: median {per_trial:.3f} s a trial, {per_trial / sync_per_trial:.0f}x a "
+            f"synchronous paper-4-sources trial"
+        )
 
 
 if __name__ == "__main__":

@@ -70,7 +70,8 @@ def raw_frame(rng: np.random.Generator, msg_id: int) -> bytes:
 
 
 def summary(m: DIALECT.MAVLink_message) -> tuple:
-    """Everything a decoded message carries."""
+    """Everything a decoded message carries, every attribute included (the decoder builds messages
+    without their constructors)."""
     if m.get_type() == "BAD_DATA":
         return ("BAD_DATA", bytes(m.get_msgbuf()), m.reason)
     h = m.get_header()
@@ -83,6 +84,7 @@ def summary(m: DIALECT.MAVLink_message) -> tuple:
         m.get_signed(),
         m.get_link_id(),
         m.get_fieldnames(),
+        sorted((k, repr(v)) for k, v in vars(m).items() if k != "_header"),
         (h.msgId, h.incompat_flags, h.compat_flags, h.mlen, h.seq, h.srcSystem, h.srcComponent),
     )
 

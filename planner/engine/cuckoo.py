@@ -118,7 +118,8 @@ class ClassicalCSA:
         targets = np.empty((len(idx), 2))
         if placed.any():
             targets[placed] = self._propose(idx[placed])
-        targets[~placed] = self.start.uniform(self.rng, int((~placed).sum()))
+        if not placed.all():  # a draw of none leaves the stream as it is: not made
+            targets[~placed] = self.start.uniform(self.rng, int((~placed).sum()))
         if len(idx):
             targets = self._constrain(targets)
         self.pending[idx] = True
