@@ -15,13 +15,10 @@ exactly ``improved-paper``.
 from __future__ import annotations
 
 from functools import lru_cache
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import linear_sum_assignment
-from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import dijkstra
 
 from planner.engine.config import SearchConfig
 from planner.engine.geometry import FloatArray, distances, finite_or_zero
@@ -29,6 +26,11 @@ from planner.engine.improved import ImprovedCSA
 from planner.engine.levy import cap_length, levy_steps
 from planner.engine.territory import AreaExhausted, Territory, free_fallback_points, merge_near
 from planner.engine.uncertain import confirmations, weighted_peak
+
+if TYPE_CHECKING:
+    from scipy.sparse import csr_matrix
+# scipy's sparse graphs and its assignment are imported where used: with them, importing the engine
+# (every CLI command does, for its names) took 0.6 s of the CLI's 0.9 s start
 
 
 def free_cell_graph(shape: tuple[int, int], free: NDArray[np.bool_], cell: float) -> csr_matrix:
@@ -40,6 +42,8 @@ def free_cell_graph(shape: tuple[int, int], free: NDArray[np.bool_], cell: float
 def grid_graph(shape: tuple[int, int], cell: float) -> csr_matrix:
     """The 8-neighbour graph of every cell of a row-major grid, each edge stored both ways
     (made once per grid and shared: do not write to it)."""
+    from scipy.sparse import csr_matrix
+
     rows, cols = shape
     ys, xs = np.indices(shape).reshape(2, -1)
     heads, tails, lengths = [], [], []
@@ -61,6 +65,8 @@ def free_subgraph(graph: csr_matrix, free: NDArray[np.bool_]) -> csr_matrix:
     with positive lengths each node's is the least of its neighbours' plus the edge, a fixed point
     that any correct Dijkstra reaches.
     """
+    from scipy.sparse import csr_matrix
+
     ok = np.asarray(free, dtype=bool).reshape(-1)
     n = graph.shape[0]
     heads = np.repeat(np.arange(n), np.diff(graph.indptr))
@@ -413,6 +419,8 @@ class ExtendedCSA(ImprovedCSA):
         rows: dict[int, FloatArray] = cache.setdefault("paths", {})
         missing = sorted({int(c) for c in cells} - rows.keys())
         if missing:  # each source's lengths are its own: computing them apart changes no value
+            from scipy.sparse.csgraph import dijkstra
+
             found = np.atleast_2d(dijkstra(graph, directed=True, indices=missing))
             rows.update(zip(missing, found, strict=True))
         return np.array([rows[int(c)] for c in cells]).reshape(len(cells), -1)
@@ -467,6 +475,8 @@ class ExtendedCSA(ImprovedCSA):
         open_cells = self._cell_centres[open_]
         if len(open_cells) == 0:
             return fallback
+        from scipy.optimize import linear_sum_assignment
+
         cost = distances(origins, open_cells)
         if not (cost <= 1e12).all():  # absurd reported positions stay feasible
             cost = np.minimum(np.nan_to_num(cost, nan=np.inf), 1e12)

@@ -17,7 +17,6 @@ from typing import Annotated, Literal
 import numpy as np
 from annotated_types import Gt, Le
 from numpy.typing import ArrayLike
-from scipy.special import pdtr, pdtrik
 
 from planner.engine.geometry import FloatArray
 from planner.world.plume import Plume, PlumeModel, Source
@@ -91,6 +90,8 @@ def _poisson_quantile(u: FloatArray, mean: FloatArray) -> FloatArray:
         cdf = cdf + term
         active &= u > cdf
     if not small.all():
+        from scipy.special import pdtr, pdtrik  # only here: scipy.special is 50 ms of every CLI start
+
         big_u, big_mean = u[~small], mean[~small]
         upper = np.ceil(pdtrik(big_u, big_mean))
         lower = np.maximum(upper - 1, 0)
