@@ -11,6 +11,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+from closed_loop_sites import write_quick_site
 from mcap.reader import make_reader
 
 from planner.field import fly
@@ -23,7 +24,6 @@ from planner.mission.schema import VehicleLink
 from sitl_mock.fleet import FleetConfig, fleet_from_mission
 
 ROOT = Path(__file__).resolve().parent.parent
-SITE = ROOT / "tests" / "data" / "gs-two-sources.toml"
 SEED = 1
 
 
@@ -52,8 +52,10 @@ class Recorder:
 
 @pytest.fixture(scope="module")
 def flown(tmp_path_factory):
-    """One logged mission of the closed-loop test site against 16 mock vehicles (about 15 s)."""
-    mission = load_mission(SITE)
+    """One logged mission of the closed-loop test site against 16 mock vehicles, at 3 m/s with a stall
+    backstop of 15 (tests/closed_loop_sites.py: the same vehicles, sources and engine)."""
+    site = write_quick_site(tmp_path_factory.mktemp("site"))
+    mission = load_mission(site)
     # the mock shares this process (and its GIL) with the ground station and an in-process log: the
     # old 50 Hz wall-clock cap and no governor keep this near its old quarter minute (what is tested
     # here is the log, not the pace)
@@ -64,8 +66,8 @@ def flown(tmp_path_factory):
     path = tmp_path_factory.mktemp("flight") / "mission.mcap"
     try:
         links = [VehicleLink(f"udpout:127.0.0.1:{mock.address(s)[1]}", s) for s in range(1, 17)]
-        info = r.RunInfo(SEED, tuple(v.sysid for v in links), "test", str(SITE), "2026-01-01T00:00:00Z")
-        with MissionLog(path, mission, SITE.read_text(), info) as log:
+        info = r.RunInfo(SEED, tuple(v.sysid for v in links), "test", str(site), "2026-01-01T00:00:00Z")
+        with MissionLog(path, mission, site.read_text(), info) as log:
             result = fly(mission, links, SEED, events=lambda text: None, log=log)
         contents = read_log(path, keep_frames=True)
         out_counts = {s: len(contents.frames.get(r.frame_topic(s, "out"), [])) for s in recorders}
