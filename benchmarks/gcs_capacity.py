@@ -1,7 +1,7 @@
 """How many vehicles one ground-station process drives with every generation's targets delivered.
 
     python benchmarks/gcs_capacity.py [--counts 50,100,150,200,250] [--generations 5] [--speedup 5]
-                                      [--profile FILE]
+                                      [--profile FILE] [--log]
 
 For each count N: N sitl_mock vehicles in a child process (paper-4-sources' site), one ground
 station in this process. It connects, arms and launches all N, then flies ``--generations``
@@ -18,6 +18,10 @@ vehicles' own elapsed seconds (the fleet clock, planner/mavlink/clock.py) divide
 The second is what the ground station costs per second of a fleet running at that speed-up, and
 does not grow when a loaded machine slows the mock down (the wall-based one does).
 
+``--log``: every frame also goes to a flight log, as in ``planner run`` (the ground station appends
+each frame to a batch that a writer process turns into MCAP: ``planner/log/process.py``); the CPU
+figures then include what logging costs the ground station (not the writer's own CPU).
+
 ``--profile FILE``: after the measured generations, one more flown under cProfile (this process
 only: the ground station), its statistics written to FILE and the top functions printed.
 """
@@ -25,6 +29,7 @@ only: the ground station), its statistics written to FILE and the top functions 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import cProfile
 import dataclasses
 import pstats
@@ -38,6 +43,8 @@ import numpy as np
 from planner.engine import Targets
 from planner.field import mock_vehicles
 from planner.fleets.mavlink import POLL_WALL_S, FleetError, MavlinkFleet
+from planner.log.process import LogProcess
+from planner.log.records import RunInfo
 from planner.mission import load_mission
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -50,6 +57,7 @@ def main() -> None:
     parser.add_argument("--generations", type=int, default=5)
     parser.add_argument("--speedup", type=float, default=5.0)
     parser.add_argument("--profile", type=Path, default=None, help="cProfile one extra generation to FILE")
+    parser.add_argument("--log", action="store_true", help="log every frame, as planner run does")
     args = parser.parse_args()
     rng = np.random.default_rng(0)
     text = MISSION.read_text()
@@ -62,8 +70,14 @@ def main() -> None:
             walls, cpus, fleet_walls, delivered = [], [], [], 0
             per_poll: list[tuple[int, int]] = []
             try:
-                with mock_vehicles(str(path), mission, 1, args.speedup, timeout=120) as links:
+                with (
+                    mock_vehicles(str(path), mission, 1, args.speedup, timeout=120) as links,
+                    flight_log(args.log, Path(tmp), path, mission, links) as log,
+                ):
                     fleet = MavlinkFleet(links, mission.site.origin, flight, mission.ground_station, 2.0)
+                    if log is not None:
+                        for sysid, link in fleet.links.items():
+                            link.sysid, link.tap = sysid, log.tap
                     try:
                         fleet.connect()
                         fleet.prepare()
@@ -104,11 +118,23 @@ def main() -> None:
                 f"on the fleet clock, {sum(cpus) / sum(walls):.2f} on the wall (speed-up {args.speedup:g}); "
                 f"last reading to next targets p50/p99 {think} ms, target to confirmation p50/p99 "
                 f"{confirm} ms; median {statistics.median(p for p, _ in per_poll):.0f} polls and "
-                f"{statistics.median(f for _, f in per_poll):.0f} frames per generation",
+                f"{statistics.median(f for _, f in per_poll):.0f} frames per generation"
+                f"{'; every frame logged' if args.log else ''}",
                 flush=True,
             )
             if args.profile is not None:
                 pstats.Stats(str(args.profile)).sort_stats("tottime").print_stats(25)
+
+
+@contextlib.contextmanager
+def flight_log(wanted: bool, directory: Path, path: Path, mission, links):  # type: ignore[no-untyped-def]
+    """The flight log ``planner run`` writes (its writer process), or None without ``--log``."""
+    if not wanted:
+        yield None
+        return
+    info = RunInfo(0, tuple(v.sysid for v in links), "benchmark", str(path), "")
+    with LogProcess(directory / "flight.mcap", mission, path.read_text(), info) as log:
+        yield log
 
 
 def count_polls(fleet: MavlinkFleet) -> list[int]:
