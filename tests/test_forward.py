@@ -185,7 +185,9 @@ def wide_output(monkeypatch):
 def test_an_operator_sees_every_vehicle_takes_three_gives_one_back_and_the_search_goes_on(tmp_path, dispatch):
     """LOITER (SET_MODE), BRAKE and RTL (DO_SET_MODE) from the operator: each vehicle leaves the search at
     once; BRAKE then GUIDED: that one rejoins; RTL: that one lands. The rest finish the mission."""
-    path = mission_file(tmp_path, 10 if dispatch == "synchronous" else 60, dispatch)
+    # asynchronous: a generation is ten readings, about 7 reports; what the operator does is over
+    # by about the third generation (reports 10-19 measured), and 20 leave the rest to fly on
+    path = mission_file(tmp_path, 10 if dispatch == "synchronous" else 20, dispatch)
     log_path = tmp_path / "forwarded.mcap"
     op = Operator()
     reports: list[tuple[int, ...]] = []
