@@ -12,7 +12,7 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -647,14 +647,23 @@ def test_a_loop_that_cannot_keep_up_rebases_and_still_sends_every_reading(
     assert len(lines) == 1 and lines[0].startswith("sitl-mock: cannot keep up with speed-up 500: running at ")
 
 
-def answer_timesyncs(gcs: mavutil.mavfile, fleet: Fleet, sim_seconds: float, late: bool) -> int:
+def answer_timesyncs(
+    gcs: mavutil.mavfile,
+    fleet: Fleet,
+    sim_seconds: float,
+    late: bool,
+    done: Callable[[int], bool] | None = None,
+) -> int:
     """Answer the vehicle's TIMESYNC requests for ``sim_seconds``: at once, or each only when the
-    next request arrives (a ground station about a simulated second behind). Returns the count."""
+    next request arrives (a ground station about a simulated second behind). Returns the count.
+    ``done(answered)``, if given, ends it sooner once it holds."""
     end = fleet.sim_time + sim_seconds
     deadline = time.monotonic() + 30
     pending: int | None = None
     answered = 0
     while fleet.sim_time < end and time.monotonic() < deadline:
+        if done is not None and done(answered):
+            break
         m = gcs.recv_match(type="TIMESYNC", blocking=True, timeout=0.2)
         if m is None or m.tc1 != 0:
             continue
@@ -676,7 +685,11 @@ def test_round_trips_govern_the_speedup_and_no_answers_change_nothing() -> None:
         try:
             with fleet:
                 wait_booted(gcs)
-                assert answer_timesyncs(gcs, fleet, 30.0, late) >= 10
+                # late: over once the governor has stepped down twice (at 1.25x after the second
+                # step, the rest of the 30 simulated seconds took ~20 s of wall time for nothing)
+                governor = fleet.governor
+                slowed = (lambda n: n >= 10 and governor.changes >= 2) if late else None  # noqa: B023
+                assert answer_timesyncs(gcs, fleet, 30.0, late, slowed) >= 10
                 governed = fleet.speedup
         finally:
             gcs.close()
