@@ -64,14 +64,16 @@ def test_ground_distance_agrees_with_the_mission_frame() -> None:
 # ------------------------------------------------------------------------------ closed loop
 def test_a_vehicle_whose_battery_runs_low_mid_search_goes_home_and_the_search_finishes_with_the_rest():
     mission = load_mission(SITE)
-    # everyone has a big pack except vehicle 3: SITL's 3300 mAh at 60 %, about 100 s of search
+    # everyone has a big pack except vehicle 3: SITL's 3300 mAh at 55 %, about 75 s of search (it
+    # flies generations 0-4, then the rest fly generations 5-9 without it; at 60 % and 12
+    # generations the same took 0-5 and 6-12, 25 s of wall time against 16 s)
     pack = dataclasses.replace(
-        mission.simulation.battery, vehicles=(VehicleBattery(3, capacity_mah=3300.0, start_percent=60.0),)
+        mission.simulation.battery, vehicles=(VehicleBattery(3, capacity_mah=3300.0, start_percent=55.0),)
     )
     mission = dataclasses.replace(
         mission,
         simulation=dataclasses.replace(mission.simulation, battery=pack),
-        stop=dataclasses.replace(mission.stop, max_generations=12, stall_generations=None),
+        stop=dataclasses.replace(mission.stop, max_generations=9, stall_generations=None),
     )
     config = FleetConfig(speedup=100, seed=1, autopilot=AutopilotConfig(boot_s=1.0, position_estimate_s=2.0))
     mock = fleet_from_mission(mission, 8, config, connect="udpin:127.0.0.1:0").start()
@@ -100,11 +102,12 @@ def test_a_vehicle_whose_battery_runs_low_mid_search_goes_home_and_the_search_fi
     # mid-search: it flew some generations, then the rest flew on without it to the last
     flown = [g for g, ids in generations.items() if 3 in ids]
     assert 2 <= max(flown) < 8, flown
-    assert all(3 not in generations[g] and len(generations[g]) == 7 for g in range(max(flown) + 1, 13))
+    rest = range(max(flown) + 1, mission.stop.max_generations + 1)
+    assert all(3 not in generations[g] and len(generations[g]) == 7 for g in rest)
     assert 3 not in result.engine.active_ids and len(result.engine.active_ids) == 7
     v3 = data["per_vehicle"]["3"]
     assert v3["landed_reason"] == "battery reserve"
-    assert v3["battery_start_percent"] in (59, 60) and v3["battery_capacity_mah"] == 3300
+    assert v3["battery_start_percent"] in (54, 55) and v3["battery_capacity_mah"] == 3300
     assert 20 <= v3["battery_at_landing_percent"] <= 30 and true_left >= 20  # landed with its reserve
     assert v3["battery_used_percent"] == v3["battery_start_percent"] - v3["battery_at_landing_percent"]
     assert v3["battery_used_mah"] == pytest.approx(3300 * v3["battery_used_percent"] / 100, abs=40)
