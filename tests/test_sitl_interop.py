@@ -61,7 +61,13 @@ class Console:
 
     def __init__(self, argv: list[str], cwd: Path) -> None:
         self.proc = subprocess.Popen(
-            argv, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=cwd
+            argv,
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            cwd=cwd,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"},  # a line it printed is a line we can read
         )
         self.lines: queue.Queue[str] = queue.Queue()
         self.transcript: list[str] = []
@@ -76,6 +82,18 @@ class Console:
         assert self.proc.stdin is not None
         self.proc.stdin.write(command + "\n")
         self.proc.stdin.flush()
+
+    def ask(self, command: str, pattern: str, attempts: int = 5, timeout: float = 6.0) -> re.Match[str]:
+        """Type ``command`` until a line matches ``pattern``: a MAVProxy on a busy machine can take
+        longer than one wait, or answer a ``status`` before the message it shows has arrived."""
+        for attempt in range(attempts):
+            self.type(command)
+            try:
+                return self.expect(pattern, timeout)
+            except AssertionError:
+                if attempt == attempts - 1:
+                    raise
+        raise AssertionError("no attempts")
 
     def expect(self, pattern: str, timeout: float = 10.0, anywhere: bool = False) -> re.Match[str]:
         """The next line matching ``pattern``; with ``anywhere``, lines already consumed count too."""
@@ -151,9 +169,9 @@ def test_mavproxy_sees_arms_takes_off_and_flies_the_mock(tmp_path: Path) -> None
             lambda f: np.hypot(f.state(1).east - goal[0], f.state(1).north - goal[1]) < 0.3, 15
         )
         assert arrived, "the vehicle did not arrive"
-        console.type("status GLOBAL_POSITION_INT")
-        m = console.expect(
-            r"GLOBAL_POSITION_INT \{.*lat : (-?\d+), lon : (-?\d+), alt : (-?\d+), relative_alt : (-?\d+)"
+        m = console.ask(
+            "status GLOBAL_POSITION_INT",
+            r"GLOBAL_POSITION_INT \{.*lat : (-?\d+), lon : (-?\d+), alt : (-?\d+), relative_alt : (-?\d+)",
         )
         e, n, _ = to_local(MISSION.site.origin, int(m.group(1)) * 1e-7, int(m.group(2)) * 1e-7, 0.0)
         assert np.hypot(float(e) - goal[0], float(n) - goal[1]) < 1.0  # MAVProxy's view of the position
