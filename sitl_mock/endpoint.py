@@ -205,6 +205,9 @@ class Link:
         self._parser = self._new_parser()
         self._delayed: list[tuple[float, int, str, object]] = []
         self._seq = 0
+        self.timesync_holds: dict[float, list[float]] = {}
+        """Per TIMESYNC request (its ts1 in seconds): the reordering holds of its copies sent, and
+        of the answers taken in (a reordered round trip is the link, not the ground station)."""
         self._peer: tuple[str, int] | None = None
         self._client: socket.socket | None = None
         self._listener: socket.socket | None = None
@@ -288,12 +291,27 @@ class Link:
                 continue
             copies = 2 if f.duplicate and self.rng.random() < f.duplicate else 1
             self.stats.duplicated += copies - 1
+            holds = []
             for _ in range(copies):
                 late = self._held(f)
+                holds.append(late)
                 if f.delay_s + late > 0:
                     self._queue(now_s + f.delay_s + late, "out", data)
                 else:
                     self._write(data, now_s)
+            if f.reorder and msg.get_type() == "TIMESYNC" and msg.tc1 == 0:
+                self._note_hold(msg.ts1 * 1e-9, min(holds))  # the first copy to arrive is answered
+
+    def _note_hold(self, key: float, hold: float) -> None:
+        self.timesync_holds.setdefault(key, []).append(hold)
+        if len(self.timesync_holds) > 32:
+            del self.timesync_holds[next(iter(self.timesync_holds))]
+
+    def reordered_s(self, key: float) -> float:
+        """How long reordering held the round trip of the TIMESYNC request ``key`` (its ts1 in
+        seconds): the request's least-held copy plus the least-held answer; forgotten once asked."""
+        holds = self.timesync_holds.pop(key, [])
+        return holds[0] + min(holds[1:], default=0.0) if holds else 0.0
 
     def _write(self, data: bytes, now_s: float) -> None:
         if now_s < self.cut_until:
@@ -368,6 +386,10 @@ class Link:
                     continue
                 self.stats.received += 1
                 late = self._held(f)
+                if f.reorder and msg.get_type() == "TIMESYNC" and msg.tc1 != 0:
+                    key = msg.ts1 * 1e-9
+                    if key in self.timesync_holds:  # an answer to one of this link's requests
+                        self._note_hold(key, late)
                 if f.delay_s + late > 0:
                     self._queue(now_s + f.delay_s + late, "in", msg)
                 else:

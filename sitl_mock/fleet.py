@@ -297,7 +297,8 @@ class Fleet:
             print(self.warning, file=sys.stderr, flush=True)
 
     def _govern(self, v: Vehicle) -> None:
-        """Feed the governor the vehicle's answered TIMESYNC round trips, less the injected delay.
+        """Feed the governor the vehicle's answered TIMESYNC round trips, less the injected delay and
+        reordering holds.
 
         A round trip is timed on the wall clock, from the request leaving to the answer's datagram
         being read, and scaled by the speed-up: the time a request waited for its due step to be
@@ -306,12 +307,13 @@ class Fleet:
         if self.config.govern:
             delay = 2 * v.link.faults.delay_s  # injected latency is not a ground station behind
             for sent, answered in trips:
+                injected = delay + v.link.reordered_s(sent)  # nor is a reordering link's hold
                 left = v.timesync_wall.pop(sent, None)
                 if left is None:  # answered from the delay queue, or an unknown request: sim time
-                    self.governor.add(sent, max(sent, answered - delay))
+                    self.governor.add(sent, max(sent, answered - injected))
                     continue
                 trip_s = max(0.0, self._arrived_wall - left) * self.clock.speedup
-                self.governor.add(sent, sent + max(0.0, trip_s - delay))
+                self.governor.add(sent, sent + max(0.0, trip_s - injected))
             if self.governor.speedup != self.clock.speedup:
                 self.clock.set_speedup(self.governor.speedup)
         trips.clear()

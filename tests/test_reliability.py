@@ -46,8 +46,8 @@ def mission():
     return load_mission(SITE)
 
 
-def start_mock(mission, count, speedup=100.0, seed=1, connect="udpin:127.0.0.1:0", govern=True):
-    config = FleetConfig(speedup=speedup, seed=seed, autopilot=QUICK, govern=govern)
+def start_mock(mission, count, speedup=100.0, seed=1, connect="udpin:127.0.0.1:0"):
+    config = FleetConfig(speedup=speedup, seed=seed, autopilot=QUICK)
     return fleet_from_mission(mission, count, config, connect=connect).start()
 
 
@@ -80,12 +80,9 @@ def test_lossy_duplicating_reordering_links_and_a_cut_link_complete_with_every_t
     mission = dataclasses.replace(
         mission, swarm=dataclasses.replace(mission.swarm, start=Rect(10, 20, 10, 20))
     )
-    # speed-up 10: the 20 s cut is 2 wall seconds, longer than the lost-vehicle floor of 1 wall second.
-    # Ungoverned: the mock's governor subtracts an injected delay from its TIMESYNC round trips but
-    # not the reordering's hold (reorder_s 0.5 s, both ways: about one round trip in five), takes
-    # that for a ground station behind and brings the speed-up down to 1 (the mission then took
-    # 90 s of wall time, two thirds of it homing, and the cut was 15 wall seconds, not 2).
-    mock = start_mock(mission, 8, speedup=10.0, govern=False)
+    # speed-up 10: the 20 s cut is 2 wall seconds, longer than the lost-vehicle floor of 1 wall second
+    # (the governor subtracts the reordering holds from its round trips, so it keeps 10x here)
+    mock = start_mock(mission, 8, speedup=10.0)
     faults = Faults(drop_in=0.3, drop_out=0.3, duplicate=0.1, reorder=0.1, reorder_s=0.5)
     for sysid in range(1, 9):
         mock.set_faults(sysid, faults)

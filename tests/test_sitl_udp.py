@@ -710,6 +710,26 @@ def test_round_trips_govern_the_speedup_and_no_answers_change_nothing() -> None:
         gcs.close()
 
 
+def test_a_reordering_link_is_not_taken_for_a_ground_station_behind() -> None:
+    """Reordering holds a third of the frames each way half a second: prompt answers still keep
+    the full speed-up (the holds are the link's, as an injected delay is), and the holds did reach
+    the round trips (the governor would have stepped down without subtracting them)."""
+    gcs = gcs_listening()
+    fleet = make_fleet(f"udpout:127.0.0.1:{gcs_port(gcs)}", speedup=20.0, timesync_period_s=1.0)
+    try:
+        with fleet:
+            fleet.set_faults(1, Faults(reorder=0.33, reorder_s=0.5))
+            wait_booted(gcs)
+            assert answer_timesyncs(gcs, fleet, 30.0, late=False) >= 10
+            governed, changes = fleet.speedup, fleet.governor.changes
+            reordered = fleet.vehicles[1].link.stats.reordered
+    finally:
+        gcs.close()
+    assert fleet.error is None
+    assert reordered > 20
+    assert governed == 20.0 and changes == 0
+
+
 def test_cli_asked_for_speedup_500_reports_what_it_achieved() -> None:
     """Forty vehicles at 500x are far beyond one Python loop: the mock says so once on stderr and
     reports the speed-up it achieved when it stops."""
