@@ -36,6 +36,7 @@ import pstats
 import statistics
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -46,6 +47,7 @@ from planner.fleets.mavlink import POLL_WALL_S, FleetError, MavlinkFleet
 from planner.log.process import LogProcess
 from planner.log.records import RunInfo
 from planner.mission import load_mission
+from planner.mission.schema import Mission, VehicleLink
 
 ROOT = Path(__file__).resolve().parent.parent
 MISSION = ROOT / "missions" / "paper-4-sources.toml"
@@ -127,7 +129,9 @@ def main() -> None:
 
 
 @contextlib.contextmanager
-def flight_log(wanted: bool, directory: Path, path: Path, mission, links):  # type: ignore[no-untyped-def]
+def flight_log(
+    wanted: bool, directory: Path, path: Path, mission: Mission, links: list[VehicleLink]
+) -> Iterator[LogProcess | None]:
     """The flight log ``planner run`` writes (its writer process), or None without ``--log``."""
     if not wanted:
         yield None
