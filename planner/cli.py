@@ -530,7 +530,7 @@ def _simulate(args: argparse.Namespace, mission: Mission) -> int:
     if args.json:
         print(json.dumps({"mission": args.mission, "seed": args.seed, **summary.to_dict()}))
     else:
-        print_summary(args.mission, args.seed, summary)
+        print_summary(args.mission, args.seed, summary, mission.simulation.battery)
     return 0
 
 

@@ -12,6 +12,7 @@ from rich.table import Table
 
 from planner.engine import algorithm_label
 from planner.experiments.montecarlo import Summary
+from planner.world.battery import BatteryModel
 
 
 @contextmanager
@@ -31,7 +32,22 @@ def _hours(value: float | None) -> str:
     return "-" if value is None else f"{value:.3f} h"
 
 
-def print_summary(mission: str, seed: int, s: Summary) -> None:
+def battery_note(battery: BatteryModel, vehicle_time_h: float | None) -> str:
+    """What the simulation leaves out: it drains no battery, where mock and real vehicles are sent
+    home at their reserve (a site whose search is near the pack's endurance passes here and fails
+    against vehicles)."""
+    endurance_min = battery.capacity_mah / 1000.0 / battery.hover_current_a * 60.0
+    share = ""
+    if vehicle_time_h is not None:
+        share = f"; the median vehicles' time at the stop is {vehicle_time_h * 60 / endurance_min:.0%} of it"
+    return (
+        f"not simulated: a {battery.capacity_mah:.0f} mAh pack lasts {endurance_min:.1f} min in hover at "
+        f"{battery.hover_current_a:g} A{share}, before take-off, return and the reserve; "
+        "fly the site against mock vehicles (planner run) to see its batteries"
+    )
+
+
+def print_summary(mission: str, seed: int, s: Summary, battery: BatteryModel | None = None) -> None:
     table = Table(
         title=f"{mission}: {algorithm_label(s.algorithm)}, {s.trials} trials, seed {seed}", show_header=False
     )
@@ -61,6 +77,8 @@ def print_summary(mission: str, seed: int, s: Summary) -> None:
     table.add_row("false declarations / trial", f"{s.mean_false_declarations:.2f}")
     table.add_row("missed sources / trial", f"{s.mean_missed_sources:.2f}")
     table.add_row("area under territories", f"{s.mean_territory_fraction:.1%}")
+    if battery is not None:
+        table.add_row("battery", battery_note(battery, s.median_vehicle_time_h))
     Console(file=sys.stdout).print(table)
 
 

@@ -44,6 +44,21 @@ def test_simulate_table_and_algorithm_override():
     assert "classical CSA, 3 trials" in run.stdout and "success" in run.stdout
 
 
+def test_simulate_says_the_battery_is_not_simulated_and_how_long_the_pack_lasts(tmp_path, monkeypatch):
+    """SITL's default pack (3300 mAh at 28 A in hover: 7.1 min) unless the mission names another."""
+    monkeypatch.setenv("COLUMNS", "400")  # the table's cells on one line each
+    run = planner("simulate", "missions/small-swarm.toml", "--trials", "2")
+    assert run.returncode == 0, run.stderr
+    assert "not simulated: a 3300 mAh pack lasts 7.1 min in hover at 28 A" in run.stdout
+    text = (ROOT / "missions" / "small-swarm.toml").read_text()
+    assert "[simulation.battery]" not in text
+    site = tmp_path / "small-pack.toml"
+    site.write_text(text + "\n[simulation.battery]\ncapacity_mah = 1400.0\nhover_current_a = 14.0\n")
+    run = planner("simulate", str(site), "--trials", "2")
+    assert run.returncode == 0, run.stderr
+    assert "a 1400 mAh pack lasts 6.0 min in hover at 14 A" in run.stdout
+
+
 def test_check_accepts_a_good_mission():
     run = planner("check", "missions/paper-7-sources.toml")
     assert run.returncode == 0 and "ok" in run.stdout
