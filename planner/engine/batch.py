@@ -26,7 +26,15 @@ from planner.engine.geometry import FloatArray
 from planner.engine.levy import mantegna_sigma
 from planner.engine.territory import AreaExhausted
 
-LANE_ARRAYS = ("positions", "readings", "nest_positions", "nest_fitness", "nest_generation", "nest_sides", "visited")
+LANE_ARRAYS = (
+    "positions",
+    "readings",
+    "nest_positions",
+    "nest_fitness",
+    "nest_generation",
+    "nest_sides",
+    "visited",
+)
 """The per-robot (and coverage) arrays a lane keeps as views of the batch's."""
 
 
@@ -116,7 +124,9 @@ class BatchedCSA:
 
     def _eligible_fitness(self) -> FloatArray:
         """Each lane's nest fitness in T0 (8), -inf elsewhere (``ImprovedCSA._eligible_nests``)."""
-        eligible = np.isfinite(self.nest_fitness) & ~self._in_squares(np.nan_to_num(self.nest_positions), self._reach)
+        eligible = np.isfinite(self.nest_fitness) & ~self._in_squares(
+            np.nan_to_num(self.nest_positions), self._reach
+        )
         return np.where(eligible, self.nest_fitness, -np.inf)
 
     def _cell_index(self, points: FloatArray) -> NDArray[np.intp]:
@@ -142,7 +152,9 @@ class BatchedCSA:
         has = attractor >= 0
         lane_rows = np.arange(len(self.lanes))[:, None]
         centre = self.nest_positions[lane_rows, np.maximum(attractor, 0)]
-        targets = np.where(has[..., None], centre + cfg.exploit_step * unit, origins + cfg.explore_step * unit)
+        targets = np.where(
+            has[..., None], centre + cfg.exploit_step * unit, origins + cfg.explore_step * unit
+        )
         own = has & (attractor == np.arange(self.robots))
         targets[own] = self.nest_positions[own]
         idle = np.zeros(has.shape, dtype=bool)
@@ -254,13 +266,14 @@ class BatchedCSA:
         if len(nest) == 0:
             return
         centre = self.nest_positions[lane_of, nest]
-        fitness = self.nest_fitness[lane_of, nest]
-        dx = points[lane_of, :, 0] - centre[:, None, 0]
-        dy = points[lane_of, :, 1] - centre[:, None, 1]
         half = self._half
-        near = (np.abs(dx) <= half) & (np.abs(dy) <= half) & ((dx != 0) | (dy != 0))
-        rows, cols = np.nonzero(near & (values[lane_of] < fitness[:, None]))
-        angle = np.arctan2(dy[rows, cols], dx[rows, cols])
+        # the x test first, over every pair; the rest only for the few pairs it leaves
+        pair, col = np.nonzero(np.abs(points[lane_of, :, 0] - centre[:, None, 0]) <= half)
+        near = points[lane_of[pair], col] - centre[pair]
+        lower = values[lane_of[pair], col] < self.nest_fitness[lane_of[pair], nest[pair]]
+        keep = (np.abs(near[:, 1]) <= half) & ((near[:, 0] != 0) | (near[:, 1] != 0)) & lower
+        rows, near = pair[keep], near[keep]
+        angle = np.arctan2(near[:, 1], near[:, 0])
         sector = np.floor((angle + np.pi) / (2 * np.pi) * sides).astype(np.int64) % sides
         mask = np.zeros(len(nest), dtype=np.int64)
         np.bitwise_or.at(mask, rows, np.left_shift(np.int64(1), sector))

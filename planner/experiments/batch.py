@@ -18,7 +18,14 @@ from planner.engine.batch import BatchedCSA, batchable
 from planner.engine.extended import ExtendedCSA, coverage_cell
 from planner.engine.geometry import in_squares
 from planner.evidence import SearchEvidence
-from planner.experiments.montecarlo import StopMode, TrialResult, build_trial, requirement_for, run_trial, score
+from planner.experiments.montecarlo import (
+    StopMode,
+    TrialResult,
+    build_trial,
+    requirement_for,
+    run_trial,
+    score,
+)
 from planner.loop import MissionOutcome, StopReason
 from planner.mission.schema import Mission
 from planner.world.plume import Plume
@@ -161,12 +168,17 @@ class _Batch:
             keep = np.array([s is None for s in stopping])
             if not keep.all():
                 finish(keep, [s for s in stopping if s is not None])
-        return [self._score(k, reasons[k], search, deploy, distance, vehicle, covered, found) for k in range(count)]
+        return [
+            self._score(k, reasons[k], search, deploy, distance, vehicle, covered, found)
+            for k in range(count)
+        ]
 
     def _explained(self, batch: BatchedCSA, t: int, slot: int) -> bool:
         """The evidence rule's second half for a covered lane: every gas reading explained."""
         lane = batch.lanes[t]
-        completion = self.evidence[slot].assess(lane._centres, lane.config.territory_side / 2, batch.visited[t])
+        completion = self.evidence[slot].assess(
+            lane._centres, lane.config.territory_side / 2, batch.visited[t]
+        )
         return completion.done
 
     def _score(self, k, reason, search, deploy, distance, vehicle, covered, found) -> TrialResult:  # type: ignore[no-untyped-def]

@@ -190,8 +190,26 @@ class FirstMet:
 
 
 def _run_chunk(args: tuple[Mission, int, list[int], StopMode]) -> list[TrialResult]:
+    """A chunk of trials of one mission: flown as one batch where the mission allows (``batch``)."""
+    from planner.experiments.batch import run_batch
+
     mission, seed, trials, stop_mode = args
-    return [run_trial(mission, seed, t, stop_mode) for t in trials]
+    return run_batch(mission, seed, trials, stop_mode)
+
+
+BATCH_CHUNK = 64
+"""Most trials a chunk of a batchable mission holds: a batch's cost per trial falls with its size
+(benchmarks/simulate_speed.py), while the progress bar advances a chunk at a time."""
+
+
+def chunk_size(mission: Mission, trials: int, slots: int) -> int:
+    """Trials per task: one batch per worker slot for a batchable mission (at most ``BATCH_CHUNK``),
+    else four chunks per slot, so a slow trial holds up little."""
+    from planner.experiments.batch import batchable_mission
+
+    if batchable_mission(mission):
+        return max(1, min(BATCH_CHUNK, math.ceil(trials / slots)))
+    return max(1, math.ceil(trials / (slots * 4)))
 
 
 K = TypeVar("K", bound=Hashable)
@@ -214,11 +232,13 @@ def run_cells(
     ``progress(n)`` is called as n more trials finish.
     """
     with open_executor(jobs, scheduler) as workers:
-        size = chunk or max(1, math.ceil(trials / (workers.slots * 4)))
+        sizes = {
+            key: chunk or chunk_size(mission, trials, workers.slots) for key, mission in missions.items()
+        }
         tasks = [
-            (key, mission, seed, list(range(i, min(i + size, trials))), stop_mode)
+            (key, mission, seed, list(range(i, min(i + sizes[key], trials))), stop_mode)
             for key, mission in missions.items()
-            for i in range(0, trials, size)
+            for i in range(0, trials, sizes[key])
         ]
         done = None if progress is None else lambda _i, part: progress(len(part))
         parts = gather(workers, _run_chunk, [task[1:] for task in tasks], done)
