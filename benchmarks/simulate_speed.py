@@ -1,9 +1,11 @@
-"""Trials per second of the in-process simulation on paper-4-sources (issue 2's target: 100 in < 1 s).
+"""Trials per second of the in-process simulation on paper-4-sources (issue 18: 100 in <= 0.2 s).
 
     python benchmarks/simulate_speed.py [--repeats 7] [--trials 100] [--async-trials 10]
 
 Times ``run_trials`` (100 trials, improved CSA) in this process, with 1 process and with 2, several
-times each, and prints the medians and their ratio; the machine is shared, so medians, not minima.
+times each, flown as batches (the default, planner/experiments/batch.py) and one trial at a time
+(``batch=False``, the engine before batching), interleaved, and prints the medians and their
+ratios; the machine is shared, so medians, not minima.
 Also times the whole ``planner simulate`` command once per repeat (interpreter start-up included),
 and ``--async-trials`` trials of survey-4-sources (the main job's site and asynchronous dispatch,
 with its mission stop) in 2 processes, as seconds a trial beside the synchronous ones.
@@ -33,14 +35,14 @@ def main() -> None:
     args = parser.parse_args()
     mission, survey = load_mission(MISSION), load_mission(SURVEY)
     run_trials(mission, 4, seed=0, jobs=1)  # warm caches and imports
-    walls: dict[int, list[float]] = {1: [], 2: []}
+    walls: dict[tuple[int, bool], list[float]] = {(j, b): [] for j in (1, 2) for b in (True, False)}
     command: list[float] = []
     asynchronous: list[float] = []
     for r in range(args.repeats):
-        for jobs in (1, 2):
+        for jobs, batch in walls:
             t = time.perf_counter()
-            run_trials(mission, args.trials, seed=r, jobs=jobs)
-            walls[jobs].append(time.perf_counter() - t)
+            run_trials(mission, args.trials, seed=r, jobs=jobs, batch=batch)
+            walls[jobs, batch].append(time.perf_counter() - t)
         t = time.perf_counter()
         subprocess.run(
             [
@@ -65,21 +67,27 @@ def main() -> None:
             t = time.perf_counter()
             run_trials(survey, args.async_trials, seed=r, jobs=2, stop_mode="mission")
             asynchronous.append(time.perf_counter() - t)
-    for jobs, values in walls.items():
+    for (jobs, batch), values in walls.items():
         m = statistics.median(values)
+        how = "batched" if batch else "one trial at a time"
         print(
-            f"{args.trials} trials, {jobs} process(es): median {m:.3f} s = {args.trials / m:.0f} trials/s "
-            f"(min {min(values):.3f}, max {max(values):.3f}, {args.repeats} repeats)"
+            f"{args.trials} trials, {jobs} process(es), {how}: median {m:.3f} s = "
+            f"{args.trials / m:.0f} trials/s (min {min(values):.3f}, max {max(values):.3f}, "
+            f"{args.repeats} repeats)"
         )
-    ratio = statistics.median(walls[1]) / statistics.median(walls[2])
-    print(f"speed-up of 2 processes over 1: {ratio:.2f}x")
+    median = {key: statistics.median(values) for key, values in walls.items()}
+    for jobs in (1, 2):
+        print(
+            f"batched over one at a time, {jobs} process(es): {median[jobs, False] / median[jobs, True]:.2f}x"
+        )
+    print(f"speed-up of 2 processes over 1, batched: {median[1, True] / median[2, True]:.2f}x")
     print(
         f"whole 'planner simulate --trials {args.trials} --jobs 2' command: "
         f"median {statistics.median(command):.3f} s"
     )
     if asynchronous:
         per_trial = statistics.median(asynchronous) / args.async_trials
-        sync_per_trial = statistics.median(walls[2]) / args.trials
+        sync_per_trial = median[2, True] / args.trials
         print(
             f"{args.async_trials} trials of survey-4-sources (asynchronous dispatch, mission stop), "
             f"2 processes: median {per_trial:.3f} s a trial, {per_trial / sync_per_trial:.0f}x a "

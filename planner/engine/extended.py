@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from planner.engine.config import SearchConfig
-from planner.engine.geometry import FloatArray, distances, finite_or_zero
+from planner.engine.geometry import FloatArray, Rect, distances, finite_or_zero
 from planner.engine.improved import ImprovedCSA
 from planner.engine.levy import cap_length, levy_steps
 from planner.engine.territory import AreaExhausted, Territory, free_fallback_points, merge_near
@@ -115,6 +115,16 @@ def sector_probes(point: FloatArray, half: float, sides: int, per_side: int = 3)
     angles = (fractions * 2 * np.pi - np.pi).repeat(2, axis=1)
     radii = np.tile([half / 2, half], (sides, per_side))
     return point + np.stack([radii * np.cos(angles), radii * np.sin(angles)], axis=-1)
+
+
+def _within(points: FloatArray, area: Rect, margin: float) -> bool:
+    """Whether every point is finite and within ``margin`` metres of ``area`` on both axes: then,
+    for any area smaller than ``margin``, every distance to a point of it is below 3 ``margin``."""
+    return bool(
+        np.isfinite(points).all()
+        and (points >= area.lower - margin).all()
+        and (points <= area.upper + margin).all()
+    )
 
 
 def cap_flights(origins: FloatArray, targets: FloatArray, cap: float | None) -> FloatArray:
@@ -478,9 +488,12 @@ class ExtendedCSA(ImprovedCSA):
         from scipy.optimize import linear_sum_assignment
 
         cost = distances(origins, open_cells)
-        if not (cost <= 1e12).all():  # absurd reported positions stay feasible
+        if not _within(origins, self.area, 1e11) and not (cost <= 1e12).all():
+            # absurd reported positions stay feasible
             cost = np.minimum(np.nan_to_num(cost, nan=np.inf), 1e12)
         rows, cols = linear_sum_assignment(cost)
+        if len(rows) == len(origins):  # fewer robots than open cells: each has its own
+            return open_cells[cols[np.argsort(rows)]]
         out = open_cells[cost.argmin(axis=1)]
         out[rows] = open_cells[cols]
         return out

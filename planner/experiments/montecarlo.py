@@ -189,11 +189,13 @@ class FirstMet:
             self.vehicle_time_s = generation.vehicle_time_s
 
 
-def _run_chunk(args: tuple[Mission, int, list[int], StopMode]) -> list[TrialResult]:
+def _run_chunk(args: tuple[Mission, int, list[int], StopMode, bool]) -> list[TrialResult]:
     """A chunk of trials of one mission: flown as one batch where the mission allows (``batch``)."""
     from planner.experiments.batch import run_batch
 
-    mission, seed, trials, stop_mode = args
+    mission, seed, trials, stop_mode, batch = args
+    if not batch:
+        return [run_trial(mission, seed, t, stop_mode) for t in trials]
     return run_batch(mission, seed, trials, stop_mode)
 
 
@@ -202,12 +204,12 @@ BATCH_CHUNK = 64
 (benchmarks/simulate_speed.py), while the progress bar advances a chunk at a time."""
 
 
-def chunk_size(mission: Mission, trials: int, slots: int) -> int:
+def chunk_size(mission: Mission, trials: int, slots: int, batch: bool = True) -> int:
     """Trials per task: one batch per worker slot for a batchable mission (at most ``BATCH_CHUNK``),
     else four chunks per slot, so a slow trial holds up little."""
     from planner.experiments.batch import batchable_mission
 
-    if batchable_mission(mission):
+    if batch and batchable_mission(mission):
         return max(1, min(BATCH_CHUNK, math.ceil(trials / slots)))
     return max(1, math.ceil(trials / (slots * 4)))
 
@@ -224,19 +226,22 @@ def run_cells(
     progress: Callable[[int], None] | None = None,
     scheduler: str | None = None,
     chunk: int | None = None,
+    batch: bool = True,
 ) -> dict[K, list[TrialResult]]:
     """``trials`` trials of every mission (a cell), all on one executor (see ``executor``).
 
     Trial t of a cell is ``run_trial(mission, seed, t)`` whatever the executor, the number of
     workers or the chunking, so the results (returned in trial order) never depend on them.
-    ``progress(n)`` is called as n more trials finish.
+    ``progress(n)`` is called as n more trials finish. ``batch=False`` flies every trial on its own
+    (the same numbers, slower: for benchmarks and debugging).
     """
     with open_executor(jobs, scheduler) as workers:
         sizes = {
-            key: chunk or chunk_size(mission, trials, workers.slots) for key, mission in missions.items()
+            key: chunk or chunk_size(mission, trials, workers.slots, batch)
+            for key, mission in missions.items()
         }
         tasks = [
-            (key, mission, seed, list(range(i, min(i + sizes[key], trials))), stop_mode)
+            (key, mission, seed, list(range(i, min(i + sizes[key], trials))), stop_mode, batch)
             for key, mission in missions.items()
             for i in range(0, trials, sizes[key])
         ]
@@ -256,9 +261,10 @@ def run_trials(
     stop_mode: StopMode = "requirement",
     progress: Callable[[int], None] | None = None,
     scheduler: str | None = None,
+    batch: bool = True,
 ) -> list[TrialResult]:
     """Run ``trials`` trials, in ``jobs`` processes or on the Dask cluster at ``scheduler``."""
-    return run_cells({0: mission}, trials, seed, jobs, stop_mode, progress, scheduler)[0]
+    return run_cells({0: mission}, trials, seed, jobs, stop_mode, progress, scheduler, batch=batch)[0]
 
 
 @dataclass(frozen=True)
