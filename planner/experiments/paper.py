@@ -177,7 +177,7 @@ def run_reproduction(
     jobs: int,
     algorithms: tuple[str, ...] = ALGORITHMS,
     progress: Callable[[int], None] | None = None,
-    chunk: int = 10,
+    chunk: int | None = None,
     scheduler: str | None = None,
     stop_mode: StopMode = "requirement",
 ) -> Reproduction:
