@@ -1,5 +1,5 @@
 """Trials flown as one batch with a trial axis (planner/engine/batch.py, planner/experiments/batch.py)
-are, number for number, the trials flown one at a time: every stop, every stream, any batch."""
+are, number for number, the trials flown one at a time: both dispatches, every stop, any batch."""
 
 from __future__ import annotations
 
@@ -11,7 +11,8 @@ import pytest
 
 from planner.engine import make_engine
 from planner.engine.batch import BatchedCSA, batchable
-from planner.experiments.batch import batchable_mission, run_batch
+from planner.experiments.batch import batchable_mission, run_batch, sums_in_order
+from planner.experiments.layouts import random_layouts
 from planner.experiments.montecarlo import build_trial, run_trial, with_algorithm, with_dispatch
 from planner.loop import StopReason
 from planner.mission import load_mission
@@ -35,17 +36,24 @@ def alone(mission, seed, trials, stop="requirement"):
     return [run_trial(mission, seed, t, stop) for t in trials]
 
 
+@pytest.fixture(scope="module")
+def survey():
+    return load_mission(MISSIONS / "survey-4-sources.toml")  # the main job's site: asynchronous
+
+
 @pytest.mark.parametrize("stop", ["requirement", "mission"])
-def test_every_trial_of_a_batch_is_the_trial_flown_alone(paper4, small, stop):
-    for mission in (paper4, small):
+def test_every_trial_of_a_batch_is_the_trial_flown_alone(paper4, small, survey, stop):
+    for mission, count in ((paper4, 6), (small, 6), (survey, 3)):
         assert batchable_mission(mission)
-        expected = alone(mission, 7, range(6), stop)
-        assert run_batch(mission, 7, list(range(6)), stop) == expected
+        expected = alone(mission, 7, range(count), stop)
+        assert run_batch(mission, 7, list(range(count)), stop) == expected
         # another batch, another order, another size: the same trials
-        assert run_batch(mission, 7, [4, 0, 2], stop) == [expected[4], expected[0], expected[2]]
+        assert run_batch(mission, 7, [2, 0], stop) == [expected[2], expected[0]]
 
 
-def test_a_batch_stops_each_trial_by_the_rule_that_stops_it_alone(paper4):
+@pytest.mark.parametrize("dispatch", ["synchronous", "asynchronous"])
+def test_a_batch_stops_each_trial_by_the_rule_that_stops_it_alone(paper4, dispatch):
+    paper4 = with_dispatch(paper4, dispatch)
     stall = dataclasses.replace(
         paper4, stop=StopRules(rule="stall", stall_generations=4, flight_time_budget_h=5.0)
     )
@@ -61,7 +69,9 @@ def test_a_batch_stops_each_trial_by_the_rule_that_stops_it_alone(paper4):
         assert reason.value in {r.stop_reason for r in batch}, reason
 
 
-def test_a_lane_whose_territories_cover_the_area_leaves_the_batch_as_it_stops_alone(paper4):
+@pytest.mark.parametrize("dispatch", ["synchronous", "asynchronous"])
+def test_a_lane_whose_territories_cover_the_area_leaves_the_batch_as_it_stops_alone(paper4, dispatch):
+    paper4 = with_dispatch(paper4, dispatch)
     # one source in a 10 m square and 12 m territories: the first declaration leaves nowhere to fly
     sim = dataclasses.replace(paper4.simulation, sources=paper4.simulation.sources[:1])
     sim = dataclasses.replace(sim, sources=(dataclasses.replace(sim.sources[0], x=5.0, y=5.0),))
@@ -80,7 +90,23 @@ def test_a_lane_whose_territories_cover_the_area_leaves_the_batch_as_it_stops_al
     assert StopReason.AREA_EXHAUSTED.value in {r.stop_reason for r in batch}
 
 
-def test_only_the_ideal_synchronous_default_engine_flies_as_a_batch(paper4):
+def test_asynchronous_trials_of_random_layouts_fly_as_a_batch_as_they_fly_alone():
+    layout = with_dispatch(random_layouts(1, 4242)[0], "asynchronous")
+    layout = dataclasses.replace(layout, stop=dataclasses.replace(layout.stop, max_generations=25))
+    assert batchable_mission(layout)
+    assert run_batch(layout, 5, [0, 1, 2], "mission") == alone(layout, 5, range(3), "mission")
+
+
+def test_sums_in_order_are_numpys_sums():
+    rng = np.random.default_rng(3)
+    values = rng.random((400, 20)) * 10.0 ** rng.uniform(-3, 3, (400, 20))
+    mask = rng.random((400, 20)) < rng.random((400, 1))
+    expected = [values[row][mask[row]].sum() for row in range(400)]
+    assert sums_in_order(values, mask).tolist() == expected
+    assert {int(k) for k in mask.sum(axis=1)} >= {0, 1, 2, 7, 8, 9}  # both of numpy's ways were met
+
+
+def test_only_the_ideal_world_of_the_default_engine_flies_as_a_batch(paper4):
     noisy = dataclasses.replace(
         paper4,
         simulation=dataclasses.replace(
@@ -88,8 +114,8 @@ def test_only_the_ideal_synchronous_default_engine_flies_as_a_batch(paper4):
         ),
     )
     gps = dataclasses.replace(paper4, flight=dataclasses.replace(paper4.flight, gps_error_m=0.5))
+    assert batchable_mission(with_dispatch(paper4, "asynchronous"))
     for other in (
-        with_dispatch(paper4, "asynchronous"),
         with_algorithm(paper4, "improved-paper"),
         with_algorithm(paper4, "classical"),
         noisy,
@@ -148,7 +174,7 @@ def test_a_batch_refuses_lanes_it_cannot_fly_together(paper4):
         BatchedCSA([a, other])
     paper_engine = build_trial(with_algorithm(paper4, "improved-paper"), 0, 0)[0]
     assert not batchable(paper_engine)
-    with pytest.raises(ValueError, match="fresh synchronous default engine"):
+    with pytest.raises(ValueError, match="fresh default engine"):
         BatchedCSA([paper_engine])
     batch = BatchedCSA([build_trial(paper4, 0, 1)[0]])
     goal, _ = batch.ask()

@@ -1,17 +1,19 @@
 """Many trials of the default engine as one state with a trial axis (issue 18, batched trials).
 
 A ``BatchedCSA`` steps T lanes together, each a whole ``ExtendedCSA`` whose per-robot arrays are
-views of the batch's (T, N, ...) arrays. What every generation does to every lane (the Lévy
-steps, the local bests, the flight cap, the nest updates, the sides sampled around each nest, the
-coverage marks and the test of whether any nest could declare) runs once over all lanes; what is
-irregular (the coverage assignment, detours round territories, expulsion, the declaration step)
-runs through the lane's own methods, and only in the lanes where it can change something. Each
-lane draws from its own generator in the order a lone engine draws, so lane t flies exactly the
-trial a lone engine flies from the same generator: the batch changes the cost, not the numbers
-(tests/test_batch.py holds them equal, and ``benchmarks/golden_trials.py`` to the last bit).
+views of the batch's (T, N, ...) arrays. What a step does to the robots it concerns (the Lévy
+steps, the local bests, equations (5) and (7), the flight cap, the nest updates, the sides sampled
+around each nest, the coverage marks and the test of whether any nest could declare) runs once
+over every lane; what is irregular (the coverage assignment, detours round territories,
+expulsion, the declaration step) runs through the lane's own methods, and only in the lanes where
+it can change something. Each lane draws from its own generator in the order a lone engine draws,
+so lane t flies exactly the trial a lone engine flies from the same generator: the batch changes
+the cost, not the numbers (tests/test_batch.py; ``benchmarks/golden_trials.py --batch``).
 
-Synchronous dispatch, every robot active and told every generation (the in-process ideal
-world): ``batchable`` says whether an engine can be a lane. Pure: no clock, no socket, no plume.
+Synchronous dispatch (``ask``/``tell``: every robot of every lane) and asynchronous dispatch
+(``ask_idle``/``tell_some``: the robots of each lane that are not flying / that a report names),
+every robot active (the in-process ideal world): ``batchable`` says whether an engine can be a
+lane. Pure: no clock, no socket, no plume.
 """
 
 from __future__ import annotations
@@ -34,14 +36,20 @@ LANE_ARRAYS = (
     "nest_generation",
     "nest_sides",
     "visited",
+    "pending",
+    "pending_targets",
 )
 """The per-robot (and coverage) arrays a lane keeps as views of the batch's."""
 
+Selection = NDArray[np.bool_]
+"""(T, N): which robots of which lanes a step concerns; flat arrays of a selection are in its
+row-major order (lane by lane, each lane's robots in index order, as a lone engine orders them)."""
+
 
 def batchable(engine: object) -> bool:
-    """Whether ``engine`` can be a lane: the default engine with its extensions on, synchronous,
-    exact positions, no settling rule and no readings along the paths."""
-    if type(engine) is not ExtendedCSA or not engine._extended or engine.asynchronous:
+    """Whether ``engine`` can be a lane: the default engine with its extensions on, fresh, every
+    robot active, exact positions, no settling rule and no readings along the paths."""
+    if type(engine) is not ExtendedCSA or not engine._extended:
         return False
     cfg, ext = engine.config, engine.config.extensions
     return (
@@ -54,7 +62,7 @@ def batchable(engine: object) -> bool:
 
 
 class BatchedCSA:
-    """T lanes of the default engine, asked and told together (``ask``: (T, N, 2); ``tell``)."""
+    """T lanes of the default engine, asked and told together."""
 
     def __init__(self, lanes: Sequence[ExtendedCSA]) -> None:
         if not lanes:
@@ -62,7 +70,7 @@ class BatchedCSA:
         first = lanes[0]
         for lane in lanes:
             if not batchable(lane):
-                raise ValueError("every lane must be a fresh synchronous default engine (see batchable)")
+                raise ValueError("every lane must be a fresh default engine (see batchable)")
             if (lane.config, lane.area, lane.start, lane.robot_ids) != (
                 first.config,
                 first.area,
@@ -71,15 +79,25 @@ class BatchedCSA:
             ):
                 raise ValueError("every lane must fly the same search (config, area, start, robots)")
         self.config, self.area, self.start = first.config, first.area, first.start
+        self.asynchronous = first.asynchronous
         self.lanes: list[ExtendedCSA] = list(lanes)
         self.robots = len(first.robot_ids)
-        self.generation = -1
+        self.generations = np.full(len(lanes), -1, dtype=np.int64)
+        """Each lane's generation (synchronous: all the same)."""
         stacked = {name: np.stack([getattr(lane, name) for lane in lanes]) for name in LANE_ARRAYS}
         self._adopt(stacked)
         self._half = self.config.territory_side / 2
         self._reach = self._half + self.config.territory_margin
         self._sigma = mantegna_sigma(self.config.beta)
+        self._robot = np.arange(self.robots)
+        self.declared_now: list[int] = []
+        """The lanes whose territories changed in the last tell."""
         self._refresh_centres()
+
+    @property
+    def generation(self) -> int:
+        """The lanes' generation (synchronous dispatch, where they are all the same)."""
+        return int(self.generations[0])
 
     # -- the lanes' state ------------------------------------------------------------------------
 
@@ -100,6 +118,7 @@ class BatchedCSA:
         self.lanes = [lane for lane, k in zip(self.lanes, keep, strict=True) if k]
         self._adopt({name: np.ascontiguousarray(getattr(self, name)[keep]) for name in LANE_ARRAYS})
         self._centres = self._centres[keep]
+        self.generations = self.generations[keep]
         return gone
 
     def _refresh_centres(self, lanes: Sequence[int] | None = None) -> None:
@@ -115,126 +134,205 @@ class BatchedCSA:
             self._centres[t, : len(centres)] = centres
             self._centres[t, len(centres) :] = np.nan
 
-    def _in_squares(self, points: FloatArray, half: float) -> NDArray[np.bool_]:
-        """(T, M): whether each lane's point lies in one of that lane's territory squares."""
-        c = self._centres
-        near_x = np.abs(points[:, :, None, 0] - c[:, None, :, 0]) <= half
-        near_y = np.abs(points[:, :, None, 1] - c[:, None, :, 1]) <= half
-        return (near_x & near_y).any(axis=2)
+    def _in_squares(self, points: FloatArray, lane_of: NDArray[np.intp], half: float) -> NDArray[np.bool_]:
+        """(M,): whether each point lies in one of the territory squares of its lane."""
+        lanes, robots = len(self.lanes), self.robots
+        if len(points) == lanes * robots:  # every robot of every lane: no copy of the squares
+            p = points.reshape(lanes, robots, 1, 2)
+            c = self._centres[:, None, :, :]
+        else:
+            p, c = points[:, None, :], self._centres[lane_of]
+        near_x = np.abs(p[..., 0] - c[..., 0]) <= half
+        near_y = np.abs(p[..., 1] - c[..., 1]) <= half
+        return (near_x & near_y).any(axis=-1).reshape(-1)
 
     def _eligible_fitness(self) -> FloatArray:
-        """Each lane's nest fitness in T0 (8), -inf elsewhere (``ImprovedCSA._eligible_nests``)."""
-        eligible = np.isfinite(self.nest_fitness) & ~self._in_squares(
-            np.nan_to_num(self.nest_positions), self._reach
-        )
-        return np.where(eligible, self.nest_fitness, -np.inf)
+        """(T, N): each lane's nest fitness in T0 (8), -inf elsewhere (``ImprovedCSA._eligible_nests``)."""
+        lanes, robots = len(self.lanes), self.robots
+        lane_of = np.repeat(np.arange(lanes), robots)
+        nests = np.nan_to_num(self.nest_positions).reshape(-1, 2)
+        inside = self._in_squares(nests, lane_of, self._reach).reshape(lanes, robots)
+        return np.where(np.isfinite(self.nest_fitness) & ~inside, self.nest_fitness, -np.inf)
 
     def _cell_index(self, points: FloatArray) -> NDArray[np.intp]:
-        """(T, M) flat coverage cells, as ``ExtendedCSA._cell_index``."""
+        """Flat coverage cells of (..., 2) points, as ``ExtendedCSA._cell_index``."""
         lane = self.lanes[0]
         rows, cols = lane._shape
         scaled = np.floor((np.nan_to_num(points) - lane._lower) / lane._cell)
         cell = np.minimum(np.maximum(scaled, 0.0), (cols - 1, rows - 1)).astype(np.intp)
         return cell[..., 1] * cols + cell[..., 0]
 
+    @staticmethod
+    def _blocks(lane_of: NDArray[np.intp], lanes: int) -> NDArray[np.intp]:
+        """Where each lane's rows of a flat selection start and end: lane t is ``[b[t], b[t+1])``."""
+        return np.r_[0, np.cumsum(np.bincount(lane_of, minlength=lanes))]
+
     # -- ask ---------------------------------------------------------------------------------------
 
     def ask(self) -> tuple[FloatArray, NDArray[np.bool_]]:
-        """Every lane's targets (T, N, 2), and which lanes found the area exhausted (their targets
-        are meaningless: a lone engine's ``ask`` raises ``AreaExhausted`` there)."""
-        exhausted = np.zeros(len(self.lanes), dtype=bool)
+        """Synchronous: every lane's targets (T, N, 2), and which lanes found the area exhausted
+        (their targets are meaningless: a lone engine's ``ask`` raises ``AreaExhausted`` there)."""
+        lanes = len(self.lanes)
         if self.generation < 0:
-            return np.stack([lane.start.uniform(lane.rng, self.robots) for lane in self.lanes]), exhausted
-        cfg, ext = self.config, self.config.extensions
-        origins = self.positions
-        unit = self._levy_steps()
-        attractor = self._attractors(self._eligible_fitness())
-        has = attractor >= 0
-        lane_rows = np.arange(len(self.lanes))[:, None]
-        centre = self.nest_positions[lane_rows, np.maximum(attractor, 0)]
-        targets = np.where(
-            has[..., None], centre + cfg.exploit_step * unit, origins + cfg.explore_step * unit
-        )
-        own = has & (attractor == np.arange(self.robots))
-        targets[own] = self.nest_positions[own]
-        idle = np.zeros(has.shape, dtype=bool)
-        if ext.coverage:
-            idle = ~has | self._in_squares(self.area.clip(targets), self._half)
-            for t in np.flatnonzero(idle.any(axis=1)):
-                k = idle[t]
-                targets[t, k] = self.lanes[t]._coverage_targets(origins[t, k], targets[t, k])
-        capped = cap_flights(origins, self.area.clip(targets), ext.flight_cap)
-        blocked = idle & self._in_squares(capped, self._half)
-        for t in np.flatnonzero(blocked.any(axis=1)):  # elsewhere a detour changes nothing
-            k, lane = idle[t], self.lanes[t]
-            if ext.coverage_detour:
-                capped[t, k] = lane._detour(origins[t, k], targets[t, k], capped[t, k])
-            else:
-                lane._give_up_blocked_cells(origins[t, k], targets[t, k], capped[t, k])
-        for t in np.flatnonzero(self._in_squares(capped, self._half).any(axis=1)):
-            try:
-                capped[t] = self.lanes[t]._constrain(capped[t])
-            except AreaExhausted:
-                exhausted[t] = True
-        return capped, exhausted
+            deployed = [lane.start.uniform(lane.rng, self.robots) for lane in self.lanes]
+            return np.stack(deployed), np.zeros(lanes, dtype=bool)
+        everyone = np.ones((lanes, self.robots), dtype=bool)
+        targets, exhausted = self._targets(everyone)
+        return targets.reshape(lanes, self.robots, 2), exhausted
 
-    def _levy_steps(self) -> FloatArray:
-        """``levy_steps`` of every lane from its own generator (u, then v, as a lone engine draws)."""
-        shape = (self.robots, 2)
-        u = np.empty((len(self.lanes), *shape))
+    def ask_idle(self) -> tuple[Selection, FloatArray, NDArray[np.bool_]]:
+        """Asynchronous: the robots of every lane not flying to a target, their targets (flat, in
+        the selection's order) and which lanes found the area exhausted; the robots asked are
+        flying from now on (``ExtendedCSA._ask_idle``)."""
+        asked = ~self.pending
+        placed = np.isfinite(self.positions).all(axis=2)
+        targets, exhausted = self._targets(asked & placed, asked & ~placed)
+        self.pending_targets[asked] = targets
+        self.pending[asked] = True
+        return asked, targets, exhausted
+
+    def _targets(
+        self, propose: Selection, deploy: Selection | None = None
+    ) -> tuple[FloatArray, NDArray[np.bool_]]:
+        """Targets for the ``propose`` robots (from where they are) and the ``deploy`` robots (drawn
+        in the start area), flat over their union, and which lanes found the area exhausted."""
+        lanes = len(self.lanes)
+        union = propose if deploy is None else propose | deploy
+        exhausted = np.zeros(lanes, dtype=bool)
+        lane_of, robot = np.nonzero(union)
+        targets = np.empty((len(robot), 2))
+        proposed = propose[lane_of, robot]
+        if proposed.any():
+            targets[proposed] = self._propose(propose)
+        if deploy is not None and deploy.any():
+            where = np.flatnonzero(~proposed)
+            for t in np.flatnonzero(deploy.any(axis=1)):
+                rows = where[lane_of[where] == t]
+                targets[rows] = self.lanes[t].start.uniform(self.lanes[t].rng, len(rows))
+        if len(robot) == 0:
+            return targets, exhausted
+        inside = self._in_squares(targets, lane_of, self._half)
+        if inside.any():
+            blocks = self._blocks(lane_of, lanes)
+            for t in np.unique(lane_of[inside]):  # ``_constrain``: expelled to the nearest free point
+                rows = slice(blocks[t], blocks[t + 1])
+                try:
+                    targets[rows] = self.lanes[t]._constrain(targets[rows])
+                except AreaExhausted:
+                    exhausted[t] = True
+        return targets, exhausted
+
+    def _propose(self, sel: Selection) -> FloatArray:
+        """``ExtendedCSA._propose`` for the selected robots of every lane, flat."""
+        cfg, ext = self.config, self.config.extensions
+        lanes = len(self.lanes)
+        lane_of, robot = np.nonzero(sel)
+        blocks = self._blocks(lane_of, lanes)
+        origins = self.positions[lane_of, robot]
+        unit = self._levy_steps(blocks)
+        attractor = self._attractors(origins, lane_of, self._eligible_fitness())
+        has = attractor >= 0
+        centre = self.nest_positions[lane_of, np.maximum(attractor, 0)]
+        targets = np.where(has[:, None], centre + cfg.exploit_step * unit, origins + cfg.explore_step * unit)
+        own = has & (attractor == robot)
+        targets[own] = self.nest_positions[lane_of[own], robot[own]]
+        idle = np.zeros(len(robot), dtype=bool)
+        if ext.coverage:
+            idle = ~has | self._in_squares(self.area.clip(targets), lane_of, self._half)
+            for t in np.unique(lane_of[idle]):
+                rows = np.flatnonzero(idle[blocks[t] : blocks[t + 1]]) + blocks[t]
+                targets[rows] = self.lanes[t]._coverage_targets(origins[rows], targets[rows])
+        capped = cap_flights(origins, self.area.clip(targets), ext.flight_cap)
+        blocked = idle & self._in_squares(capped, lane_of, self._half)
+        for t in np.unique(lane_of[blocked]):  # elsewhere a detour changes nothing
+            rows = np.flatnonzero(idle[blocks[t] : blocks[t + 1]]) + blocks[t]
+            lane = self.lanes[t]
+            if ext.coverage_detour:
+                capped[rows] = lane._detour(origins[rows], targets[rows], capped[rows])
+            else:
+                lane._give_up_blocked_cells(origins[rows], targets[rows], capped[rows])
+        return capped
+
+    def _levy_steps(self, blocks: NDArray[np.intp]) -> FloatArray:
+        """``levy_steps`` for each lane's rows from its own generator (u, then v, as a lone engine)."""
+        u = np.empty((int(blocks[-1]), 2))
         v = np.empty_like(u)
         for t, lane in enumerate(self.lanes):
-            u[t] = lane.rng.normal(0.0, self._sigma, shape)
-            v[t] = lane.rng.normal(0.0, 1.0, shape)
+            k = int(blocks[t + 1] - blocks[t])
+            if k:
+                u[blocks[t] : blocks[t + 1]] = lane.rng.normal(0.0, self._sigma, (k, 2))
+                v[blocks[t] : blocks[t + 1]] = lane.rng.normal(0.0, 1.0, (k, 2))
         return u / np.abs(v) ** (1.0 / self.config.beta)
 
-    def _attractors(self, fitness: FloatArray) -> NDArray[np.intp]:
-        """``ExtendedCSA._attractors`` of every robot of every lane (-1: no gas nest to work)."""
+    def _attractors(
+        self, origins: FloatArray, lane_of: NDArray[np.intp], fitness: FloatArray
+    ) -> NDArray[np.intp]:
+        """``ExtendedCSA._attractors`` of robots at ``origins`` in lanes ``lane_of`` (-1: no gas nest)."""
         gas = fitness >= self.config.gas_threshold
         if not self.config.extensions.local_best:
             best = np.where(gas, fitness, -np.inf).argmax(axis=1)
-            return np.where(gas.any(axis=1)[:, None], best[:, None], -1).repeat(self.robots, axis=1)
-        p, q = self.positions, self.nest_positions
-        dx = p[:, :, None, 0] - q[:, None, :, 0]
-        dy = p[:, :, None, 1] - q[:, None, :, 1]
+            return np.where(gas.any(axis=1), best, -1)[lane_of]
+        lanes, robots = len(self.lanes), self.robots
+        if len(origins) == lanes * robots:  # every robot of every lane: broadcast, no copies
+            p, q = origins.reshape(lanes, robots, 1, 2), self.nest_positions[:, None, :, :]
+            gas, fitness = gas[:, None, :], fitness[:, None, :]
+        else:
+            p, q = origins[:, None, :], self.nest_positions[lane_of]
+            gas, fitness = gas[lane_of], fitness[lane_of]
+        dx = p[..., 0] - q[..., 0]
+        dy = p[..., 1] - q[..., 1]
         dx *= dx
         dy *= dy
         dx += dy
         d = np.sqrt(dx, out=dx)
-        radius = self.lanes[0].radius
-        score = np.where((d <= radius) & gas[:, None, :], fitness[:, None, :], -np.inf)
-        pick = score.argmax(axis=2)
-        best = np.take_along_axis(score, pick[..., None], axis=2)[..., 0]
+        score = np.where((d <= self.lanes[0].radius) & gas, fitness, -np.inf).reshape(len(origins), robots)
+        pick = score.argmax(axis=1)
+        best = score[np.arange(len(pick)), pick]
         return np.where(np.isfinite(best), pick, -1)
 
     # -- tell --------------------------------------------------------------------------------------
 
     def tell(self, positions: FloatArray, readings: FloatArray) -> None:
-        """Where every robot of every lane is (T, N, 2) and what it read there (T, N): finite."""
+        """Synchronous: where every robot of every lane is (T, N, 2) and what it read there (T, N)."""
+        everyone = np.ones(readings.shape, dtype=bool)
+        self.tell_some(everyone, positions.reshape(-1, 2), readings.reshape(-1))
+
+    def tell_some(self, sel: Selection, positions: FloatArray, readings: FloatArray) -> None:
+        """Where the selected robots are (flat, in the selection's order) and what they read there;
+        each lane's generation advances as a lone engine's ``tell`` advances it. Finite only."""
         if not (np.isfinite(positions).all() and np.isfinite(readings).all()):
             raise ValueError("a batch is told finite positions and readings only")
-        generation = self.generation
-        self.positions[...] = positions
-        self.readings[...] = readings
-        discovered = np.empty(readings.shape, dtype=bool)
+        lanes = len(self.lanes)
+        lane_of, robot = np.nonzero(sel)
+        blocks = self._blocks(lane_of, lanes)
+        told = np.diff(blocks)
+        self.positions[lane_of, robot] = positions
+        self.readings[lane_of, robot] = readings
+        self.pending[lane_of, robot] = False
+        discovered = np.empty(len(robot), dtype=bool)
         for t, lane in enumerate(self.lanes):
-            discovered[t] = lane.rng.random(self.robots) < self.config.discovery_rate
-            lane.samples += self.robots
-        before = self.nest_positions.copy()
-        replace = discovered | (readings > self.nest_fitness) | (generation < 0)
-        self.nest_positions[replace] = positions[replace]
-        self.nest_fitness[replace] = readings[replace]
-        moved = (self.nest_positions != before).any(axis=2)
-        self.nest_generation[moved] = generation + 1
-        self.nest_sides[moved] = 0
-        self._mark_sides(positions, readings)
-        self.generation = generation = generation + 1
+            if told[t]:
+                draws = lane.rng.random(int(told[t]))
+                discovered[blocks[t] : blocks[t + 1]] = draws < self.config.discovery_rate
+                lane.samples += int(told[t])
+        generation = self.generations[lane_of]
+        before = self.nest_positions[lane_of, robot]
+        replace = discovered | (readings > self.nest_fitness[lane_of, robot]) | (generation < 0)
+        after = np.where(replace[:, None], positions, before)
+        self.nest_positions[lane_of, robot] = after
+        self.nest_fitness[lane_of, robot] = np.where(replace, readings, self.nest_fitness[lane_of, robot])
+        moved = (after != before).any(axis=1)
+        self.nest_generation[lane_of[moved], robot[moved]] = generation[moved] + 1
+        self.nest_sides[lane_of[moved], robot[moved]] = 0
+        self._mark_sides(positions, readings, blocks)
         for lane in self.lanes:
-            lane.generation = generation
             lane._version += 1
+        advanced = self._advance(told)
         declared = []
-        if generation > 0 and generation % self.config.declaration_period == 0:
-            for t in np.flatnonzero(self._may_declare()):
+        if len(advanced):
+            period = self.config.declaration_period
+            due = advanced[(self.generations[advanced] > 0) & (self.generations[advanced] % period == 0)]
+            for t in due[self._may_declare()[due]]:
                 lane = self.lanes[t]
                 centres = lane._centres
                 lane._declare()
@@ -243,9 +341,30 @@ class BatchedCSA:
         if declared:
             self._refresh_centres(declared)
         cells = self._cell_index(positions)
-        self.visited.reshape(len(self.lanes), -1)[np.arange(len(self.lanes))[:, None], cells] = True
+        self.visited.reshape(lanes, -1)[lane_of, cells] = True
         self.declared_now = declared
-        """The lanes whose territories changed in this tell."""
+
+    def _advance(self, told: NDArray[np.intp]) -> NDArray[np.intp]:
+        """Advance each lane's generation as ``ClassicalCSA.tell`` does; the lanes that advanced.
+        (Synchronous: every lane, by one. Asynchronous: by one each time as many nest readings as
+        there are robots have been told since it last advanced; never twice here, as no lane is
+        told more than its robots at once.)"""
+        if not self.asynchronous:
+            self.generations += 1
+            advanced = np.arange(len(self.lanes))
+        else:
+            advanced = []
+            for t in np.flatnonzero(told):
+                lane = self.lanes[t]
+                lane.told_in_generation += int(told[t])
+                if lane.told_in_generation >= self.robots:
+                    lane.told_in_generation -= self.robots
+                    self.generations[t] += 1
+                    advanced.append(t)
+            advanced = np.array(advanced, dtype=np.intp)
+        for t in advanced:
+            self.lanes[t].generation = int(self.generations[t])
+        return advanced
 
     def _may_declare(self) -> NDArray[np.bool_]:
         """Lanes whose declaration step can declare something (``_no_peak_can_declare`` is false)."""
@@ -253,24 +372,33 @@ class BatchedCSA:
         if not ext.peak_declaration:
             return np.ones(len(self.lanes), dtype=bool)
         gate = ext.declare_gate * self.config.gas_threshold
-        old = self.nest_generation <= self.generation - ext.peak_age
+        old = self.nest_generation <= self.generations[:, None] - ext.peak_age
         return ((self._eligible_fitness() >= gate) & old).any(axis=1)
 
-    def _mark_sides(self, points: FloatArray, values: FloatArray) -> None:
+    def _mark_sides(self, points: FloatArray, values: FloatArray, blocks: NDArray[np.intp]) -> None:
         """``ExtendedCSA._mark_sides`` in every lane: for each nest whose mask is not yet full, the
-        sectors around it in which one of the told ``points`` read less (``sides_sampled``)."""
+        sectors around it in which one of its lane's told ``points`` read less (``sides_sampled``)."""
         sides = self.config.extensions.peak_sides
         if not sides:
             return
         lane_of, nest = np.nonzero(self.nest_sides != (1 << sides) - 1)
-        if len(nest) == 0:
+        told = np.diff(blocks)[lane_of]
+        if len(nest) == 0 or not told.any():
             return
         centre = self.nest_positions[lane_of, nest]
         half = self._half
-        # the x test first, over every pair; the rest only for the few pairs it leaves
-        pair, col = np.nonzero(np.abs(points[lane_of, :, 0] - centre[:, None, 0]) <= half)
-        near = points[lane_of[pair], col] - centre[pair]
-        lower = values[lane_of[pair], col] < self.nest_fitness[lane_of[pair], nest[pair]]
+        # the x test first, over every (nest, told point of its lane) pair; the rest on what it leaves
+        if len(points) == len(self.lanes) * self.robots:  # every lane told every robot
+            xs = points[:, 0].reshape(len(self.lanes), self.robots)[lane_of]
+            pair, col = np.nonzero(np.abs(xs - centre[:, None, 0]) <= half)
+            point = lane_of[pair] * self.robots + col
+        else:
+            pair = np.repeat(np.arange(len(nest)), told)
+            point = np.repeat(blocks[lane_of] - np.r_[0, np.cumsum(told)[:-1]], told) + np.arange(len(pair))
+            close = np.abs(points[point, 0] - centre[pair, 0]) <= half
+            pair, point = pair[close], point[close]
+        near = points[point] - centre[pair]
+        lower = values[point] < self.nest_fitness[lane_of[pair], nest[pair]]
         keep = (np.abs(near[:, 1]) <= half) & ((near[:, 0] != 0) | (near[:, 1] != 0)) & lower
         rows, near = pair[keep], near[keep]
         angle = np.arctan2(near[:, 1], near[:, 0])

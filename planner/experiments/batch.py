@@ -1,11 +1,12 @@
 """A chunk of Monte-Carlo trials flown as one batch: the trial axis of issue 18.
 
 ``run_batch`` flies trials of one mission together through a ``BatchedCSA`` in the paper's ideal
-world (steady plume, ideal sensor, exact positions, synchronous dispatch), and gives every trial
-the ``TrialResult`` that ``run_trial`` gives it alone: the same mission loop (``planner.loop``),
-step for step, with a trial axis. Trial t of seed S still draws only from ``SeedSequence([S, t])``,
-so results depend neither on the batch nor on the number of processes. Any other mission is
-flown one trial at a time (``batchable_mission`` says which).
+world (steady plume, ideal sensor, exact positions), with synchronous or asynchronous dispatch,
+and gives every trial the ``TrialResult`` that ``run_trial`` gives it alone: the mission loop of
+``planner.loop`` step for step, with a trial axis, over the ideal ``SimFleet``'s flights. Trial t
+of seed S still draws only from ``SeedSequence([S, t])``, so results depend neither on the batch
+nor on the number of processes. Any other mission is flown one trial at a time
+(``batchable_mission`` says which).
 """
 
 from __future__ import annotations
@@ -13,10 +14,11 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+from numpy.typing import NDArray
 
 from planner.engine.batch import BatchedCSA, batchable
 from planner.engine.extended import ExtendedCSA, coverage_cell
-from planner.engine.geometry import in_squares
+from planner.engine.geometry import FloatArray, in_squares
 from planner.evidence import SearchEvidence
 from planner.experiments.montecarlo import (
     StopMode,
@@ -38,11 +40,7 @@ def batchable_mission(mission: Mission) -> bool:
         return False
     engine, fleet, _ = build_trial(mission, 0, 0)
     return (
-        batchable(engine)
-        and not fleet.time_stepped
-        and not fleet.asynchronous
-        and fleet.launch is None
-        and type(fleet.field) is Plume
+        batchable(engine) and not fleet.time_stepped and fleet.launch is None and type(fleet.field) is Plume
     )
 
 
@@ -52,6 +50,57 @@ def run_batch(mission: Mission, seed: int, trials: list[int], stop_mode: StopMod
     if len(trials) < 2 or not batchable_mission(mission):
         return [run_trial(mission, seed, t, stop_mode) for t in trials]
     return _Batch(mission, seed, trials, stop_mode).run()
+
+
+def sums_in_order(values: FloatArray, mask: NDArray[np.bool_]) -> FloatArray:
+    """For each row, ``values[row][mask[row]].sum()`` bit for bit: numpy adds fewer than eight
+    numbers one after another (as a running sum does, the masked-out zeros changing nothing) and
+    eight or more pairwise, so those rows are summed as numpy sums them."""
+    out = np.cumsum(np.where(mask, values, 0.0), axis=1)[:, -1]
+    for row in np.flatnonzero(mask.sum(axis=1) >= 8):
+        out[row] = values[row][mask[row]].sum()
+    return out
+
+
+class _EventFleet:
+    """The asynchronous ideal ``SimFleet`` of every lane: each robot flies its own leg (distance /
+    speed, then the time on station) from the moment it is given a target; each report is of the
+    robots of a lane done first (``SimFleet._fly_asynchronous``)."""
+
+    def __init__(self, lanes: int, robots: int, speed: float, station_s: float) -> None:
+        self.speed, self.station_s = speed, station_s
+        self.done = np.full((lanes, robots), np.inf)
+        self.goal = np.full((lanes, robots, 2), np.nan)
+        self.here = np.full((lanes, robots, 2), np.nan)
+        self.leg = np.zeros((lanes, robots))
+        self.time_s = np.zeros(lanes)
+
+    def keep(self, keep: NDArray[np.bool_]) -> None:
+        for name in ("done", "goal", "here", "leg", "time_s"):
+            setattr(self, name, getattr(self, name)[keep])
+
+    def dispatch(self, sel: NDArray[np.bool_], goals: FloatArray) -> None:
+        lane_of, robot = np.nonzero(sel)
+        here = self.here[lane_of, robot]
+        placed = np.isfinite(here[:, 0])  # never flown: placed on its target, as the paper deploys
+        start = np.where(placed[:, None], here, goals)
+        distance = np.hypot(goals[:, 0] - start[:, 0], goals[:, 1] - start[:, 1])
+        duration = np.where(placed, distance / self.speed + self.station_s, 0.0)
+        self.done[lane_of, robot] = self.time_s[lane_of] + duration
+        self.goal[lane_of, robot] = goals
+        self.leg[lane_of, robot] = distance
+
+    def report(self) -> tuple[NDArray[np.bool_], FloatArray, FloatArray, FloatArray]:
+        """Who reports in each lane, where they are (flat), how long since the lane's last report,
+        and the metres their legs flew (summed per lane as the one-trial loop sums them)."""
+        first = self.done.min(axis=1)
+        reporting = self.done == first[:, None]
+        stop = self.goal[reporting]
+        self.here[reporting] = stop
+        self.done[reporting] = np.inf
+        elapsed = first - self.time_s
+        self.time_s = first
+        return reporting, stop, elapsed, sums_in_order(self.leg, reporting)
 
 
 class _Batch:
@@ -65,6 +114,7 @@ class _Batch:
         self.plumes = [plume for _, _, plume in built]
         fleet = built[0][1]
         self.field, self.speed, self.station_s = fleet.field, fleet.speed, fleet.station_s
+        self.asynchronous = fleet.asynchronous
         self.requirements = [requirement_for(mission, plume) for plume in self.plumes]
         self.stop = mission.stop
         if stop_mode == "requirement":  # as run_trial: the requirement or the budget, never a stall
@@ -76,14 +126,14 @@ class _Batch:
         ]
 
     def run(self) -> list[TrialResult]:
-        count = len(self.trials)
+        count, robots = len(self.trials), self.mission.swarm.robots
         batch = BatchedCSA(self.engines)
+        fleet = _EventFleet(count, robots, self.speed, self.station_s) if self.asynchronous else None
         lanes = np.arange(count)  # trial slot of each lane still in the batch
         search, deploy, distance, vehicle = (np.zeros(count) for _ in range(4))
         covered: list[float | None] = [None] * count
         found: list[tuple[float, float] | None] = [None] * count
         met = np.array([req(engine) for req, engine in zip(self.requirements, self.engines, strict=True)])
-        squares = np.zeros(count, dtype=np.int64)
         last_progress = np.zeros(count, dtype=np.int64)
         reasons: list[StopReason | None] = [None] * count
         evidence = self.evidence[0]
@@ -95,75 +145,91 @@ class _Batch:
         half = self.mission.search_config.territory_side / 2
         own_grid = batch.visited.shape[1:] == evidence.shape
         budget_s = self.stop.flight_time_budget_h * 3600.0
-        declaring_rule = self.stop.rule == "evidence"
+        stall = self.stop.stall_generations
 
-        def finish(keep: np.ndarray, reason: StopReason | list[StopReason]) -> None:
+        def finish(keep: NDArray[np.bool_], reason: StopReason | list[StopReason]) -> None:
             nonlocal lanes
             for j, slot in enumerate(lanes[~keep]):
                 reasons[slot] = reason if isinstance(reason, StopReason) else reason[j]
             batch.retire(keep)
+            if fleet is not None:
+                fleet.keep(keep)
             lanes = lanes[keep]
 
         while len(lanes):
-            if batch.generation >= self.stop.max_generations:
-                finish(np.zeros(len(lanes), dtype=bool), StopReason.MAX_GENERATIONS)
-                break
-            goal, exhausted = batch.ask()
+            over = batch.generations >= self.stop.max_generations
+            if over.any():
+                finish(~over, StopReason.MAX_GENERATIONS)
+                if not len(lanes):
+                    break
+            if fleet is None:
+                goal, exhausted = batch.ask()
+                asked = None
+            else:
+                asked, goal, exhausted = batch.ask_idle()
             if exhausted.any():
-                goal = goal[~exhausted]
+                if asked is None:
+                    goal = goal[~exhausted]
+                else:
+                    goal = goal[~exhausted[np.nonzero(asked)[0]]]
+                    asked = asked[~exhausted]
                 finish(~exhausted, StopReason.AREA_EXHAUSTED)
                 if not len(lanes):
                     break
-            deploying = batch.generation < 0
-            origin = goal if deploying else batch.positions
-            flown = np.sqrt(((goal - origin) ** 2).sum(axis=2))
-            readings = self.field.concentration(goal.reshape(-1, 2)).reshape(goal.shape[:2])
-            elapsed = flown.max(axis=1, initial=0.0) / self.speed
-            batch.tell(goal, readings)
-            distance[lanes] += flown.sum(axis=1)
-            if deploying:
-                deploy[lanes] += elapsed
+            deploying = batch.generations < 0
+            if fleet is None:
+                origin = goal if deploying[0] else batch.positions
+                flown = np.sqrt(((goal - origin) ** 2).sum(axis=2))
+                elapsed = flown.max(axis=1, initial=0.0) / self.speed
+                legs = flown.sum(axis=1)
+                stop = goal.reshape(-1, 2)
+                readings = self.field.concentration(stop)
+                batch.tell(goal, readings.reshape(goal.shape[:2]))
+                told = np.ones((len(lanes), robots), dtype=bool)
+                on_station = elapsed + self.station_s
             else:
-                search[lanes] += elapsed
-                vehicle[lanes] += elapsed + self.station_s
-            rows, cols = evidence._cells(goal.reshape(-1, 2))
-            slots = np.repeat(lanes, goal.shape[1])
+                fleet.dispatch(asked, goal)
+                told, stop, elapsed, legs = fleet.report()
+                readings = self.field.concentration(stop)
+                batch.tell_some(told, stop, readings)
+                on_station = elapsed
+            distance[lanes] += legs
+            deploy[lanes[deploying]] += elapsed[deploying]
+            search[lanes[~deploying]] += elapsed[~deploying]
+            vehicle[lanes[~deploying]] += on_station[~deploying]
+            rows, cols = evidence._cells(stop)
+            slots = lanes[np.nonzero(told)[0]]
             sampled[slots, rows, cols] = True
-            np.maximum.at(peak, (slots, rows, cols), readings.reshape(-1))
+            np.maximum.at(peak, (slots, rows, cols), readings)
             for t in batch.declared_now:
-                lane = batch.lanes[t]
-                owned[lanes[t]] = in_squares(evidence.centres.reshape(-1, 2), lane._centres, half).reshape(
-                    evidence.shape
-                )
-                squares[lanes[t]] = len(lane._centres)
-                met[lanes[t]] = self.requirements[lanes[t]](lane)
+                lane, slot = batch.lanes[t], lanes[t]
+                centres = evidence.centres.reshape(-1, 2)
+                owned[slot] = in_squares(centres, lane._centres, half).reshape(evidence.shape)
+                met[slot] = self.requirements[slot](lane)
+                last_progress[slot] = batch.generations[t]
             seen = sampled[lanes] | batch.visited if own_grid else sampled[lanes]
             is_covered = ~(~owned[lanes] & ~seen).any(axis=(1, 2))
             for t in np.flatnonzero(is_covered):
                 if covered[lanes[t]] is None:
                     covered[lanes[t]] = float(search[lanes[t]])
-            generation = batch.generation
-            if self.stop_mode == "mission" and generation > 0:
-                for t in np.flatnonzero(met[lanes]):
+            generation = batch.generations
+            if self.stop_mode == "mission":
+                for t in np.flatnonzero(met[lanes] & (generation > 0)):
                     if found[lanes[t]] is None:
                         found[lanes[t]] = (float(search[lanes[t]]), float(vehicle[lanes[t]]))
-            if generation == 0:
-                continue
             stopping: list[StopReason | None] = [None] * len(lanes)
+            judged = generation != 0  # the loop judges nothing in generation 0
             if self.stop_mode == "requirement":
-                for t in np.flatnonzero(met[lanes]):
+                for t in np.flatnonzero(judged & met[lanes]):
                     stopping[t] = StopReason.REQUIREMENT
-            for t in np.flatnonzero(search[lanes] >= budget_s):
+            for t in np.flatnonzero(judged & (search[lanes] >= budget_s)):
                 stopping[t] = stopping[t] or StopReason.BUDGET
-            if declaring_rule:
-                for t in np.flatnonzero(is_covered):
+            if self.stop.rule == "evidence":
+                for t in np.flatnonzero(judged & is_covered):
                     if stopping[t] is None and self._explained(batch, t, lanes[t]):
                         stopping[t] = StopReason.EVIDENCE
-            for t in batch.declared_now:
-                last_progress[lanes[t]] = generation
-            stall = self.stop.stall_generations
             if stall:
-                for t in np.flatnonzero(generation - last_progress[lanes] >= stall):
+                for t in np.flatnonzero(judged & (generation - last_progress[lanes] >= stall)):
                     stopping[t] = stopping[t] or StopReason.STALL
             keep = np.array([s is None for s in stopping])
             if not keep.all():
@@ -176,10 +242,8 @@ class _Batch:
     def _explained(self, batch: BatchedCSA, t: int, slot: int) -> bool:
         """The evidence rule's second half for a covered lane: every gas reading explained."""
         lane = batch.lanes[t]
-        completion = self.evidence[slot].assess(
-            lane._centres, lane.config.territory_side / 2, batch.visited[t]
-        )
-        return completion.done
+        half = lane.config.territory_side / 2
+        return self.evidence[slot].assess(lane._centres, half, batch.visited[t]).done
 
     def _score(self, k, reason, search, deploy, distance, vehicle, covered, found) -> TrialResult:  # type: ignore[no-untyped-def]
         engine = self.engines[k]
