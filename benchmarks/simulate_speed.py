@@ -1,6 +1,6 @@
 """Trials per second of the in-process simulation on paper-4-sources (issue 18: 100 in <= 0.2 s).
 
-    python benchmarks/simulate_speed.py [--repeats 7] [--trials 100] [--async-trials 10]
+    python benchmarks/simulate_speed.py [--repeats 7] [--trials 100] [--async-trials 20]
 
 Times ``run_trials`` (100 trials, improved CSA) in this process, with 1 process and with 2, several
 times each, flown as batches (the default, planner/experiments/batch.py) and one trial at a time
@@ -8,7 +8,7 @@ times each, flown as batches (the default, planner/experiments/batch.py) and one
 ratios; the machine is shared, so medians, not minima.
 Also times the whole ``planner simulate`` command once per repeat (interpreter start-up included),
 and ``--async-trials`` trials of survey-4-sources (the main job's site and asynchronous dispatch,
-with its mission stop) in 2 processes, as seconds a trial beside the synchronous ones.
+with its mission stop) in 2 processes, batched and one at a time, as seconds a trial.
 """
 
 from __future__ import annotations
@@ -31,13 +31,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=7)
     parser.add_argument("--trials", type=int, default=100)
-    parser.add_argument("--async-trials", type=int, default=10)
+    parser.add_argument("--async-trials", type=int, default=20)
     args = parser.parse_args()
     mission, survey = load_mission(MISSION), load_mission(SURVEY)
     run_trials(mission, 4, seed=0, jobs=1)  # warm caches and imports
     walls: dict[tuple[int, bool], list[float]] = {(j, b): [] for j in (1, 2) for b in (True, False)}
     command: list[float] = []
-    asynchronous: list[float] = []
+    asynchronous: dict[bool, list[float]] = {True: [], False: []}
     for r in range(args.repeats):
         for jobs, batch in walls:
             t = time.perf_counter()
@@ -63,10 +63,10 @@ def main() -> None:
             capture_output=True,
         )
         command.append(time.perf_counter() - t)
-        if args.async_trials:
+        for batch in asynchronous if args.async_trials else ():
             t = time.perf_counter()
-            run_trials(survey, args.async_trials, seed=r, jobs=2, stop_mode="mission")
-            asynchronous.append(time.perf_counter() - t)
+            run_trials(survey, args.async_trials, seed=r, jobs=2, stop_mode="mission", batch=batch)
+            asynchronous[batch].append(time.perf_counter() - t)
     for (jobs, batch), values in walls.items():
         m = statistics.median(values)
         how = "batched" if batch else "one trial at a time"
@@ -85,14 +85,18 @@ def main() -> None:
         f"whole 'planner simulate --trials {args.trials} --jobs 2' command: "
         f"median {statistics.median(command):.3f} s"
     )
-    if asynchronous:
-        per_trial = statistics.median(asynchronous) / args.async_trials
+    if args.async_trials:
         sync_per_trial = median[2, True] / args.trials
-        print(
-            f"{args.async_trials} trials of survey-4-sources (asynchronous dispatch, mission stop), "
-            f"2 processes: median {per_trial:.3f} s a trial, {per_trial / sync_per_trial:.0f}x a "
-            f"synchronous paper-4-sources trial"
-        )
+        for batch, values in asynchronous.items():
+            per_trial = statistics.median(values) / args.async_trials
+            how = "batched" if batch else "one trial at a time"
+            print(
+                f"{args.async_trials} trials of survey-4-sources (asynchronous dispatch, mission stop), "
+                f"2 processes, {how}: median {per_trial:.3f} s a trial, {per_trial / sync_per_trial:.1f}x a "
+                f"batched synchronous paper-4-sources trial"
+            )
+        ratio = statistics.median(asynchronous[False]) / statistics.median(asynchronous[True])
+        print(f"asynchronous, batched over one at a time, 2 processes: {ratio:.2f}x")
 
 
 if __name__ == "__main__":

@@ -118,6 +118,7 @@ class BatchedCSA:
         self.lanes = [lane for lane, k in zip(self.lanes, keep, strict=True) if k]
         self._adopt({name: np.ascontiguousarray(getattr(self, name)[keep]) for name in LANE_ARRAYS})
         self._centres = self._centres[keep]
+        self._free = self._free[keep]
         self.generations = self.generations[keep]
         return gone
 
@@ -129,10 +130,13 @@ class BatchedCSA:
         if current is None or current.shape[1] < squares or lanes is None:
             self._centres = np.full((len(self.lanes), max(squares, 1), 2), np.nan)
             lanes = range(len(self.lanes))
+        if current is None or len(lanes) == len(self.lanes):
+            self._free = np.stack([lane._free_cells() for lane in self.lanes])
         for t in lanes:
-            centres = self.lanes[t]._centres
-            self._centres[t, : len(centres)] = centres
-            self._centres[t, len(centres) :] = np.nan
+            lane = self.lanes[t]
+            self._centres[t, : len(lane._centres)] = lane._centres
+            self._centres[t, len(lane._centres) :] = np.nan
+            self._free[t] = lane._free_cells()
 
     def _in_squares(self, points: FloatArray, lane_of: NDArray[np.intp], half: float) -> NDArray[np.bool_]:
         """(M,): whether each point lies in one of the territory squares of its lane."""
@@ -239,9 +243,11 @@ class BatchedCSA:
         idle = np.zeros(len(robot), dtype=bool)
         if ext.coverage:
             idle = ~has | self._in_squares(self.area.clip(targets), lane_of, self._half)
-            for t in np.unique(lane_of[idle]):
+            need = np.unique(lane_of[idle])
+            open_ = self._open_cells(need)
+            for j, t in enumerate(need):
                 rows = np.flatnonzero(idle[blocks[t] : blocks[t + 1]]) + blocks[t]
-                targets[rows] = self.lanes[t]._coverage_targets(origins[rows], targets[rows])
+                targets[rows] = self.lanes[t]._coverage_targets(origins[rows], targets[rows], open_[j])
         capped = cap_flights(origins, self.area.clip(targets), ext.flight_cap)
         blocked = idle & self._in_squares(capped, lane_of, self._half)
         for t in np.unique(lane_of[blocked]):  # elsewhere a detour changes nothing
@@ -252,6 +258,15 @@ class BatchedCSA:
             else:
                 lane._give_up_blocked_cells(origins[rows], targets[rows], capped[rows])
         return capped
+
+    def _open_cells(self, lanes: NDArray[np.intp]) -> NDArray[np.bool_]:
+        """``ExtendedCSA.open_cells`` of the given lanes, (L, cells)."""
+        open_ = ~self.visited[lanes].reshape(len(lanes), self._free.shape[1]) & self._free[lanes]
+        pending = self.pending[lanes]
+        if pending.any():
+            row, robot = np.nonzero(pending)
+            open_[row, self._cell_index(self.pending_targets[lanes[row], robot])] = False
+        return open_
 
     def _levy_steps(self, blocks: NDArray[np.intp]) -> FloatArray:
         """``levy_steps`` for each lane's rows from its own generator (u, then v, as a lone engine)."""

@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from planner.engine.config import SearchConfig
-from planner.engine.geometry import FloatArray, Rect, distances, finite_or_zero
+from planner.engine.geometry import FloatArray, distances, finite_or_zero
 from planner.engine.improved import ImprovedCSA
 from planner.engine.levy import cap_length, levy_steps
 from planner.engine.territory import AreaExhausted, Territory, free_fallback_points, merge_near
@@ -115,16 +115,6 @@ def sector_probes(point: FloatArray, half: float, sides: int, per_side: int = 3)
     angles = (fractions * 2 * np.pi - np.pi).repeat(2, axis=1)
     radii = np.tile([half / 2, half], (sides, per_side))
     return point + np.stack([radii * np.cos(angles), radii * np.sin(angles)], axis=-1)
-
-
-def _within(points: FloatArray, area: Rect, margin: float) -> bool:
-    """Whether every point is finite and within ``margin`` metres of ``area`` on both axes: then,
-    for any area smaller than ``margin``, every distance to a point of it is below 3 ``margin``."""
-    return bool(
-        np.isfinite(points).all()
-        and (points >= area.lower - margin).all()
-        and (points <= area.upper + margin).all()
-    )
 
 
 def cap_flights(origins: FloatArray, targets: FloatArray, cap: float | None) -> FloatArray:
@@ -472,24 +462,25 @@ class ExtendedCSA(ImprovedCSA):
         pick = score.argmax(axis=1)
         return np.where(np.isfinite(score[np.arange(len(idx)), pick]), gas[pick], -1)
 
-    def _coverage_targets(self, origins: FloatArray, fallback: FloatArray) -> FloatArray:
+    def _coverage_targets(
+        self, origins: FloatArray, fallback: FloatArray, open_: NDArray[np.bool_] | None = None
+    ) -> FloatArray:
         """Distinct unsampled free cells, nearest first (an assignment); ``fallback`` once all are sampled.
 
         Asynchronous: the cells other robots are already flying to are taken (the assignment that
-        keeps a synchronous generation's robots apart)."""
+        keeps a synchronous generation's robots apart). ``open_``: those cells (flat), when the
+        caller has them already (``open_cells``)."""
         if len(origins) == 0:
             return fallback
-        open_ = ~self.visited.ravel() & self._free_cells()
-        if self.pending.any():
-            open_[self._cell_index(self.pending_targets[self.pending])] = False
+        if open_ is None:
+            open_ = self.open_cells()
         open_cells = self._cell_centres[open_]
         if len(open_cells) == 0:
             return fallback
         from scipy.optimize import linear_sum_assignment
 
         cost = distances(origins, open_cells)
-        if not _within(origins, self.area, 1e11) and not (cost <= 1e12).all():
-            # absurd reported positions stay feasible
+        if not (cost <= 1e12).all():  # absurd reported positions stay feasible
             cost = np.minimum(np.nan_to_num(cost, nan=np.inf), 1e12)
         rows, cols = linear_sum_assignment(cost)
         if len(rows) == len(origins):  # fewer robots than open cells: each has its own
@@ -497,6 +488,13 @@ class ExtendedCSA(ImprovedCSA):
         out = open_cells[cost.argmin(axis=1)]
         out[rows] = open_cells[cols]
         return out
+
+    def open_cells(self) -> NDArray[np.bool_]:
+        """Coverage cells (flat) that are free, not sampled and no robot is flying to."""
+        open_ = ~self.visited.ravel() & self._free_cells()
+        if self.pending.any():
+            open_[self._cell_index(self.pending_targets[self.pending])] = False
+        return open_
 
     def _constrain(self, targets: FloatArray) -> FloatArray:
         """Expulsion: the paper's Lévy flight, or (short generations) the nearest free point."""
