@@ -321,9 +321,11 @@ class BatchedCSA:
         lane_of, robot = np.nonzero(sel)
         blocks = self._blocks(lane_of, lanes)
         told = np.diff(blocks)
-        self.positions[lane_of, robot] = positions
-        self.readings[lane_of, robot] = readings
-        self.pending[lane_of, robot] = False
+        flat = lane_of * self.robots + robot
+        rows = slice(None) if len(flat) == lanes * self.robots else flat  # everyone: no fancy indexing
+        self.positions.reshape(-1, 2)[rows] = positions
+        self.readings.reshape(-1)[rows] = readings
+        self.pending.reshape(-1)[rows] = False
         discovered = np.empty(len(robot), dtype=bool)
         for t, lane in enumerate(self.lanes):
             if told[t]:
@@ -331,14 +333,16 @@ class BatchedCSA:
                 discovered[blocks[t] : blocks[t + 1]] = draws < self.config.discovery_rate
                 lane.samples += int(told[t])
         generation = self.generations[lane_of]
-        before = self.nest_positions[lane_of, robot]
-        replace = discovered | (readings > self.nest_fitness[lane_of, robot]) | (generation < 0)
+        nest_positions, nest_fitness = self.nest_positions.reshape(-1, 2), self.nest_fitness.reshape(-1)
+        before = nest_positions[rows].copy()
+        fitness = nest_fitness[rows]
+        replace = discovered | (readings > fitness) | (generation < 0)
         after = np.where(replace[:, None], positions, before)
-        self.nest_positions[lane_of, robot] = after
-        self.nest_fitness[lane_of, robot] = np.where(replace, readings, self.nest_fitness[lane_of, robot])
-        moved = (after != before).any(axis=1)
-        self.nest_generation[lane_of[moved], robot[moved]] = generation[moved] + 1
-        self.nest_sides[lane_of[moved], robot[moved]] = 0
+        nest_positions[rows] = after
+        nest_fitness[rows] = np.where(replace, readings, fitness)
+        moved = flat[(after != before).any(axis=1)]
+        self.nest_generation.reshape(-1)[moved] = self.generations[moved // self.robots] + 1
+        self.nest_sides.reshape(-1)[moved] = 0
         self._mark_sides(positions, readings, blocks)
         for lane in self.lanes:
             lane._version += 1
