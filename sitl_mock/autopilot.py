@@ -485,7 +485,7 @@ class Autopilot:
 
     def _rtl_step(self) -> None:
         c = self.copter
-        if self._rtl_phase == "climb" and c.pos[2] >= self._rtl_alt - 0.1:
+        if self._rtl_phase == "climb" and c.estimate[2] >= self._rtl_alt - 0.1:
             self._rtl_phase = "return"
             c.goto(0.0, 0.0, self._rtl_alt)
         elif (
@@ -495,7 +495,7 @@ class Autopilot:
         ):
             self._rtl_phase = "land"
             c.land()
-            c.target = [0.0, 0.0, 0.0]
+            c.target = [0.0 - c.offset[0], 0.0 - c.offset[1], 0.0]  # down onto home, as it believes
 
     # ------------------------------------------------------------------------------ vehicle ops
     def _system_status(self) -> int:
@@ -566,9 +566,10 @@ class Autopilot:
             c.land()
         elif new == Mode.RTL:  # ArduCopter's RTL flies at WP_SPD, whatever DO_CHANGE_SPEED set
             c.set_speeds(horizontal=self.param("WP_SPD"))
-            self._rtl_alt = max(c.pos[2], self.param("RTL_ALT_M"))
+            e, n, u = c.estimate
+            self._rtl_alt = max(u, self.param("RTL_ALT_M"))
             self._rtl_phase = "climb"
-            c.goto(c.pos[0], c.pos[1], self._rtl_alt)
+            c.goto(e, n, self._rtl_alt)
         elif new in SINKING_MODES:
             c.sink()
         return True
@@ -577,7 +578,8 @@ class Autopilot:
         c = self.copter
         if not (self.armed and self.mode == Mode.GUIDED and c.landed) or not alt > 0:
             return mavlink2.MAV_RESULT_FAILED
-        c.goto(c.pos[0], c.pos[1], alt)
+        e, n, _ = c.estimate
+        c.goto(e, n, alt)
         return mavlink2.MAV_RESULT_ACCEPTED
 
     def _guided_ok(self) -> bool:
@@ -699,12 +701,12 @@ class Autopilot:
         if 0 < p[0] <= MAX_SPEED:
             self.copter.set_speeds(horizontal=p[0])
         c = self.copter
-        here = self.home.to_geodetic(*c.pos)
+        here = self.home.to_geodetic(*c.estimate)
         lat = p[4] if p[4] and math.isfinite(p[4]) else here[0]
         lon = p[5] if p[5] and math.isfinite(p[5]) else here[1]
         e, n, u = self._global_to_local(frame, lat, lon, p[6])
         if not math.isfinite(p[6]):
-            u = c.pos[2]
+            u = c.estimate[2]
         if self._guided_ok() and _finite(e, n, u):
             c.goto(e, n, u)
         return R.MAV_RESULT_ACCEPTED
@@ -783,7 +785,8 @@ class Autopilot:
             return []
         pos = (pos_ned[1], pos_ned[0], -pos_ned[2])
         if f != R.MAV_FRAME_LOCAL_NED:
-            pos = (c.pos[0] + pos[0], c.pos[1] + pos[1], c.pos[2] + pos[2])
+            here = c.estimate
+            pos = (here[0] + pos[0], here[1] + pos[1], here[2] + pos[2])
         self._apply_target(msg.type_mask, pos, (vel_ned[1], vel_ned[0], -vel_ned[2]))
         return []
 
@@ -925,10 +928,11 @@ class Autopilot:
         )
 
     def _reported_position(self) -> tuple[float, float, float]:
-        """Position as the GPS/EKF reports it: the true one plus the GPS noise (if any)."""
+        """Position as the GPS/EKF reports it: the true one plus the GPS noise (if any), the
+        noise stepped to now (the controller then holds this estimate on its goal)."""
         c = self.copter
-        ne, nn, nu = c.gps_offset(self.rng, self.clock_s)
-        return c.pos[0] + ne, c.pos[1] + nn, c.pos[2] + nu
+        c.gps_offset(self.rng, self.clock_s)
+        return c.estimate
 
     def _global_position_int(self) -> Message:
         c = self.copter
@@ -990,7 +994,7 @@ class Autopilot:
         throttle = 0 if not c.motors else (15 if c.landed else 50)
         heading = round(math.degrees(self._heading)) % 360
         return mavlink2.MAVLink_vfr_hud_message(
-            ground, ground, heading, throttle, self.home.altitude + c.pos[2], c.vel[2]
+            ground, ground, heading, throttle, self.home.altitude + c.estimate[2], c.vel[2]
         )
 
     def _sys_status(self) -> Message:
@@ -1058,7 +1062,7 @@ class Autopilot:
         c = self.copter
         if self.mode != Mode.GUIDED or c.goal != Goal.POSITION:
             return None
-        lat, lon, alt = self.home.to_geodetic(*c.target)
+        lat, lon, alt = self.home.to_geodetic(*c.aim)  # the target it holds, in its own frame
         return mavlink2.MAVLink_position_target_global_int_message(
             self._time_ms(),
             mavlink2.MAV_FRAME_GLOBAL,

@@ -92,6 +92,7 @@ class Copter:
     __slots__ = (
         "_climb_a",
         "_drag_a",
+        "aim",
         "capacity_mah",
         "config",
         "consumed_mah",
@@ -103,6 +104,7 @@ class Copter:
         "land_speed",
         "landed",
         "motors",
+        "offset",
         "pos",
         "speed",
         "speed_dn",
@@ -139,16 +141,30 @@ class Copter:
         self.gps_error: np.ndarray | None = None
         """GPS error now, unit standard deviation per axis (east, north, up); None before a fix."""
         self.gps_time = 0.0
+        self.offset = [0.0, 0.0, 0.0]
+        """The GPS error now, metres (east, north, up): the estimate is ``pos`` plus this."""
+        self.aim = [0.0, 0.0, 0.0]
+        """A position goal as the autopilot holds it, in its estimate's frame (``goto``)."""
+
+    @property
+    def estimate(self) -> tuple[float, float, float]:
+        """Where the autopilot believes it is (the EKF's position): the truth plus the GPS error."""
+        o = self.offset
+        return self.pos[0] + o[0], self.pos[1] + o[1], self.pos[2] + o[2]
 
     # --- goals -------------------------------------------------------------------------------
     def goto(self, east: float, north: float, up: float) -> None:
+        """Fly to a position of the estimate's frame, as ArduCopter's position controller does: the
+        estimate converges on it and the true position is off by the GPS error."""
         self.cruise_steps = 0
         self.goal = Goal.POSITION
-        self.target = [east, north, up]
+        self.aim = [east, north, up]
+        o = self.offset
+        self.target = [east - o[0], north - o[1], up - o[2]]
 
     def hold(self) -> None:
-        """Hold where it is now (BRAKE, end of a velocity target, mode changes in flight)."""
-        self.goto(self.pos[0], self.pos[1], self.pos[2])
+        """Hold where it believes it is now (BRAKE, end of a velocity target, mode changes in flight)."""
+        self.goto(*self.estimate)
 
     def fly_velocity(self, ve: float, vn: float, vu: float) -> None:
         self.cruise_steps = 0
@@ -178,7 +194,9 @@ class Copter:
             self.speed_dn = down
 
     def horizontal_distance_to(self, east: float, north: float) -> float:
-        return math.hypot(east - self.pos[0], north - self.pos[1])
+        """From the estimate (what the autopilot judges its arrival by), metres."""
+        e, n, _ = self.estimate
+        return math.hypot(east - e, north - n)
 
     # --- physics -----------------------------------------------------------------------------
     def step(self, dt: float) -> bool:
@@ -360,4 +378,9 @@ class Copter:
             self.gps_error = ou_step(self.gps_error, now_s - self.gps_time, 1.0, cfg.gps_correlation_s, rng)
         self.gps_time = max(self.gps_time, now_s)
         e, n, u = self.gps_error
-        return float(e) * sigma, float(n) * sigma, float(u) * sigma * 1.5
+        offset = [float(e) * sigma, float(n) * sigma, float(u) * sigma * 1.5]
+        if offset != self.offset:
+            self.offset = offset
+            if self.goal == Goal.POSITION:  # the controller holds the estimate on its goal
+                self.goto(*self.aim)
+        return offset[0], offset[1], offset[2]

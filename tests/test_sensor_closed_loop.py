@@ -5,6 +5,7 @@ station hands the engine the gas samples of every flight with the positions the 
 from __future__ import annotations
 
 import dataclasses
+import math
 from pathlib import Path
 
 import numpy as np
@@ -56,3 +57,25 @@ def test_a_mission_with_the_mox_sensor_and_gps_error_completes_and_reports_path_
     # some flight crossed gas, and the nest reading is the peak of the last on-station samples
     assert max(float(r.path.readings.max()) for r in searched) > 0.3
     assert all(np.isfinite(r.readings).all() for r in searched)
+
+
+def test_with_a_metre_of_gps_error_every_vehicle_arrives_within_half_a_metre(fly_with_mocks) -> None:
+    # the mock steers its estimate, as ArduCopter does: the reported position reaches the default
+    # 0.5 m arrival tolerance whatever the error (steering the truth, a leg often ran to the
+    # 180 s arrival timeout: 8 generations took 1,086 s of the vehicles' time instead of 58 s)
+    base = load_mission(SITE)
+    assert base.simulation is not None
+    sim = dataclasses.replace(
+        base.simulation, navigation=NavigationModel(gps_error_m=1.0, gps_correlation_s=60.0)
+    )
+    flight = dataclasses.replace(base.flight, arrival_tolerance=0.5)
+    stop = dataclasses.replace(base.stop, max_generations=3)
+    swarm = dataclasses.replace(base.swarm, robots=6, speed=3.0)
+    mission = dataclasses.replace(base, swarm=swarm, simulation=sim, flight=flight, stop=stop)
+    result, _reports, events, mock = fly_with_mocks(mission)
+    assert mock.vehicles[1].autopilot.copter.config.gps_noise_m == 1.0
+    data = result.to_dict(mission)
+    assert data["vehicles_lost"] == [] and data["generations"] == 3, (data["stopped_by"], events[-10:])
+    assert not [e for e in events if "no arrival" in e]
+    offsets = [math.hypot(*v.autopilot.copter.offset[:2]) for v in mock.vehicles.values()]
+    assert max(offsets) > 0.5  # some vehicle really stood off by more than the tolerance

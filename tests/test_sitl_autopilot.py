@@ -79,6 +79,16 @@ class Sim:
         self.run(self.t + alt / 2.5 + 6)
         assert abs(self.ap.copter.pos[2] - alt) < 0.1
 
+    def guided_armed_in_air_reported(self, alt: float) -> None:
+        """As ``guided_armed_in_air``, judged by the reported altitude (the estimate)."""
+        self.run(self.ap.config.position_estimate_s + 0.1)
+        self.send(R.MAVLink_request_data_stream_message(1, 1, R.MAV_DATA_STREAM_ALL, 4, 1))
+        assert self.command(R.MAV_CMD_DO_SET_MODE, 1, Mode.GUIDED) == R.MAV_RESULT_ACCEPTED
+        assert self.command(R.MAV_CMD_COMPONENT_ARM_DISARM, 1) == R.MAV_RESULT_ACCEPTED
+        assert self.command(R.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, alt) == R.MAV_RESULT_ACCEPTED
+        self.run(self.t + alt / 2.5 + 6)
+        assert abs(self.of("GLOBAL_POSITION_INT")[-1].relative_alt / 1000 - alt) < 0.3
+
 
 def local_target(x: float, y: float, z: float, mask: int = 3576, vx: float = 0.0) -> mavlink2.MAVLink_message:
     return R.MAVLink_set_position_target_local_ned_message(
@@ -509,6 +519,24 @@ def test_gps_noise_is_seeded_and_off_by_default() -> None:
     noisy = Copter(CopterConfig(gps_noise_m=1.0))
     assert noisy.gps_offset(np.random.default_rng(3)) == noisy.gps_offset(np.random.default_rng(3))
     assert noisy.gps_offset(np.random.default_rng(3)) != (0.0, 0.0, 0.0)
+
+
+def test_with_gps_noise_the_estimate_reaches_the_target_and_the_truth_is_off_by_the_error() -> None:
+    # ArduCopter's position controller steers its EKF estimate: the reported position converges on
+    # the target whatever the GPS error, and the vehicle really stands off by that error
+    sim = Sim(make(copter=CopterConfig(gps_noise_m=1.0, gps_correlation_s=60.0)))
+    sim.guided_armed_in_air_reported(10.0)
+    sim.send(global_target(25.0, 30.0, 12.0, sim.ap))
+    sim.run(sim.t + 45)
+    fix = sim.of("GLOBAL_POSITION_INT")[-1]
+    e, n, _ = to_local(CMAC, fix.lat * 1e-7, fix.lon * 1e-7, 0.0)
+    reported = (float(e), float(n), fix.relative_alt / 1000)
+    # within a quarter metre (the error moves between reports: 0.09 m a report at 4 Hz, the
+    # controller follows), where before the reported position stood off by the whole error
+    assert math.hypot(reported[0] - 25.0, reported[1] - 30.0) < 0.25 and abs(reported[2] - 12.0) < 0.3
+    state, offset = sim.ap.state(), sim.ap.copter.offset
+    assert math.hypot(offset[0], offset[1]) > 0.5  # the draw of rng 2: a real error to stand off by
+    assert math.hypot(state.east + offset[0] - 25.0, state.north + offset[1] - 30.0) < 0.25
 
 
 def test_home_frame_agrees_with_pymap3d_within_a_centimetre_at_500_m() -> None:
