@@ -187,4 +187,5 @@ def test_sweep_on_a_local_dask_cluster_gives_the_process_pools_numbers(paper2):
             on_dask = run_sweep(PAPER2, paper2, params, trials=3, seed=2, scheduler=cluster.scheduler_address)
     print(f"LocalCluster start-up {startup:.1f} s")
     assert on_dask == pooled
-    assert len(ts.data) == 4 * 3  # 4 cells x 3 one-trial chunks, run as tasks on the cluster's workers
+    # 4 cells x 2 chunks (batches of 2 trials and 1: montecarlo.chunk_size), run on the cluster's workers
+    assert len(ts.data) == 4 * 2
