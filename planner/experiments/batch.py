@@ -12,6 +12,8 @@ nor on the number of processes. Any other mission is flown one trial at a time
 from __future__ import annotations
 
 import dataclasses
+from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -103,6 +105,75 @@ class _EventFleet:
         return reporting, stop, elapsed, sums_in_order(self.leg, reporting)
 
 
+class _Step(NamedTuple):
+    """One step of every lane: who was told (T, N), where (flat, in that order) and what they read,
+    and for each lane the elapsed time, the metres flown and the vehicles' time."""
+
+    told: NDArray[np.bool_]
+    stop: FloatArray
+    readings: FloatArray
+    elapsed: FloatArray
+    legs: FloatArray
+    vehicle_s: FloatArray
+
+
+@dataclass
+class _Tally:
+    """What the one-trial loop keeps in its locals, for every trial slot of the batch."""
+
+    count: int
+    search: FloatArray = field(init=False)
+    deploy: FloatArray = field(init=False)
+    distance: FloatArray = field(init=False)
+    vehicle: FloatArray = field(init=False)
+    last_progress: NDArray[np.int64] = field(init=False)
+    covered: list[float | None] = field(init=False)
+    found: list[tuple[float, float] | None] = field(init=False)
+    reasons: list[StopReason | None] = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.search, self.deploy, self.distance, self.vehicle = (np.zeros(self.count) for _ in range(4))
+        self.last_progress = np.zeros(self.count, dtype=np.int64)
+        self.covered = [None] * self.count
+        self.found = [None] * self.count
+        self.reasons = [None] * self.count
+
+
+class _EvidenceStack:
+    """Every trial's ``SearchEvidence`` over one (T, rows, cols) stack: the coverage test for all
+    of them at once; the trial's own object (viewing its slice) for the explained-gas test."""
+
+    def __init__(self, evidence: list[SearchEvidence], half_side: float) -> None:
+        self.evidence, self.half = evidence, half_side
+        self.sampled = np.stack([e.sampled for e in evidence])
+        self.peak = np.stack([e.peak for e in evidence])
+        for k, e in enumerate(evidence):
+            e.sampled, e.peak = self.sampled[k], self.peak[k]
+        self.owned = np.zeros_like(self.sampled)
+
+    def observe(self, slots: NDArray[np.intp], points: FloatArray, readings: FloatArray) -> None:
+        """``SearchEvidence.observe`` of each point in its trial's grid."""
+        rows, cols = self.evidence[0]._cells(points)
+        self.sampled[slots, rows, cols] = True
+        np.maximum.at(self.peak, (slots, rows, cols), readings)
+
+    def territories(self, slot: int, centres: FloatArray) -> None:
+        """A trial's territory squares changed: the cells they own."""
+        grid = self.evidence[0]
+        self.owned[slot] = in_squares(grid.centres.reshape(-1, 2), centres, self.half).reshape(grid.shape)
+
+    def covered(self, slots: NDArray[np.intp], visited: NDArray[np.bool_]) -> NDArray[np.bool_]:
+        """Whether every free cell of each trial is sampled (or marked done by its engine)."""
+        seen = self.sampled[slots]
+        if visited.shape[1:] == seen.shape[1:]:
+            seen = seen | visited
+        return ~(~self.owned[slots] & ~seen).any(axis=(1, 2))
+
+    def explained(self, slot: int, centres: FloatArray, visited: NDArray[np.bool_]) -> bool:
+        """The evidence rule's second half for a covered trial: every gas reading explained."""
+        return self.evidence[slot].assess(centres, self.half, visited).done
+
+
 class _Batch:
     """The mission loop of ``planner.loop.run_mission`` over a trial axis, for the ideal world's
     ``SimFleet`` (a flight is the straight line to the target, one reading there)."""
@@ -114,154 +185,145 @@ class _Batch:
         self.plumes = [plume for _, _, plume in built]
         fleet = built[0][1]
         self.field, self.speed, self.station_s = fleet.field, fleet.speed, fleet.station_s
-        self.asynchronous = fleet.asynchronous
         self.requirements = [requirement_for(mission, plume) for plume in self.plumes]
         self.stop = mission.stop
         if stop_mode == "requirement":  # as run_trial: the requirement or the budget, never a stall
             self.stop = dataclasses.replace(mission.stop, rule="stall", stall_generations=None)
         cfg = mission.search_config
-        self.evidence = [
-            SearchEvidence(mission.area, self.stop.coverage_cell_m or coverage_cell(cfg), cfg.gas_threshold)
-            for _ in trials
-        ]
+        cell = self.stop.coverage_cell_m or coverage_cell(cfg)
+        evidence = [SearchEvidence(mission.area, cell, cfg.gas_threshold) for _ in trials]
+        self.evidence = _EvidenceStack(evidence, cfg.territory_side / 2)
+        self.batch = BatchedCSA(self.engines)
+        count = len(trials)
+        self.fleet = _EventFleet(count, len(self.engines[0].robot_ids), fleet.speed, fleet.station_s)
+        self.asynchronous = fleet.asynchronous
+        self.lanes = np.arange(count)
+        """The trial slot of each lane still in the batch."""
+        self._deploying = np.ones(count, dtype=bool)
+        """Which lanes the step being flown deploys (their generation is still -1)."""
+        self.tally = _Tally(count)
+        self.met = np.array([req(e) for req, e in zip(self.requirements, self.engines, strict=True)])
+        """Whether each trial meets its requirement (it changes only with its territories)."""
 
     def run(self) -> list[TrialResult]:
-        count, robots = len(self.trials), self.mission.swarm.robots
-        batch = BatchedCSA(self.engines)
-        fleet = _EventFleet(count, robots, self.speed, self.station_s) if self.asynchronous else None
-        lanes = np.arange(count)  # trial slot of each lane still in the batch
-        search, deploy, distance, vehicle = (np.zeros(count) for _ in range(4))
-        covered: list[float | None] = [None] * count
-        found: list[tuple[float, float] | None] = [None] * count
-        met = np.array([req(engine) for req, engine in zip(self.requirements, self.engines, strict=True)])
-        last_progress = np.zeros(count, dtype=np.int64)
-        reasons: list[StopReason | None] = [None] * count
-        evidence = self.evidence[0]
-        sampled = np.stack([e.sampled for e in self.evidence])
-        peak = np.stack([e.peak for e in self.evidence])
-        for k, e in enumerate(self.evidence):
-            e.sampled, e.peak = sampled[k], peak[k]
-        owned = np.zeros_like(sampled)
-        half = self.mission.search_config.territory_side / 2
-        own_grid = batch.visited.shape[1:] == evidence.shape
-        budget_s = self.stop.flight_time_budget_h * 3600.0
-        stall = self.stop.stall_generations
-
-        def finish(keep: NDArray[np.bool_], reason: StopReason | list[StopReason]) -> None:
-            nonlocal lanes
-            for j, slot in enumerate(lanes[~keep]):
-                reasons[slot] = reason if isinstance(reason, StopReason) else reason[j]
-            batch.retire(keep)
-            if fleet is not None:
-                fleet.keep(keep)
-            lanes = lanes[keep]
-
-        while len(lanes):
+        batch, tally = self.batch, self.tally
+        while len(self.lanes):
             over = batch.generations >= self.stop.max_generations
             if over.any():
-                finish(~over, StopReason.MAX_GENERATIONS)
-                if not len(lanes):
+                self._finish(~over, StopReason.MAX_GENERATIONS)
+                if not len(self.lanes):
                     break
-            if fleet is None:
-                goal, exhausted = batch.ask()
-                asked = None
-            else:
-                asked, goal, exhausted = batch.ask_idle()
-            if exhausted.any():
-                if asked is None:
-                    goal = goal[~exhausted]
-                else:
-                    goal = goal[~exhausted[np.nonzero(asked)[0]]]
-                    asked = asked[~exhausted]
-                finish(~exhausted, StopReason.AREA_EXHAUSTED)
-                if not len(lanes):
-                    break
-            deploying = batch.generations < 0
-            if fleet is None:
-                origin = goal if deploying[0] else batch.positions
-                flown = np.sqrt(((goal - origin) ** 2).sum(axis=2))
-                elapsed = flown.max(axis=1, initial=0.0) / self.speed
-                legs = flown.sum(axis=1)
-                stop = goal.reshape(-1, 2)
-                readings = self.field.concentration(stop)
-                batch.tell(goal, readings.reshape(goal.shape[:2]))
-                told = np.ones((len(lanes), robots), dtype=bool)
-                on_station = elapsed + self.station_s
-            else:
-                fleet.dispatch(asked, goal)
-                told, stop, elapsed, legs = fleet.report()
-                readings = self.field.concentration(stop)
-                batch.tell_some(told, stop, readings)
-                on_station = elapsed
-            distance[lanes] += legs
-            deploy[lanes[deploying]] += elapsed[deploying]
-            search[lanes[~deploying]] += elapsed[~deploying]
-            vehicle[lanes[~deploying]] += on_station[~deploying]
-            rows, cols = evidence._cells(stop)
-            slots = lanes[np.nonzero(told)[0]]
-            sampled[slots, rows, cols] = True
-            np.maximum.at(peak, (slots, rows, cols), readings)
+            step = self._fly()
+            if step is None:
+                continue
+            told, stop, readings, elapsed, legs, vehicle_s = step
+            lanes, deploying = self.lanes, self._deploying
+            tally.distance[lanes] += legs
+            tally.deploy[lanes[deploying]] += elapsed[deploying]
+            tally.search[lanes[~deploying]] += elapsed[~deploying]
+            tally.vehicle[lanes[~deploying]] += vehicle_s[~deploying]
+            self.evidence.observe(lanes[np.nonzero(told)[0]], stop, readings)
             for t in batch.declared_now:
-                lane, slot = batch.lanes[t], lanes[t]
-                centres = evidence.centres.reshape(-1, 2)
-                owned[slot] = in_squares(centres, lane._centres, half).reshape(evidence.shape)
-                met[slot] = self.requirements[slot](lane)
-                last_progress[slot] = batch.generations[t]
-            seen = sampled[lanes] | batch.visited if own_grid else sampled[lanes]
-            is_covered = ~(~owned[lanes] & ~seen).any(axis=(1, 2))
-            for t in np.flatnonzero(is_covered):
-                if covered[lanes[t]] is None:
-                    covered[lanes[t]] = float(search[lanes[t]])
-            generation = batch.generations
-            if self.stop_mode == "mission":
-                for t in np.flatnonzero(met[lanes] & (generation > 0)):
-                    if found[lanes[t]] is None:
-                        found[lanes[t]] = (float(search[lanes[t]]), float(vehicle[lanes[t]]))
-            stopping: list[StopReason | None] = [None] * len(lanes)
-            judged = generation != 0  # the loop judges nothing in generation 0
-            if self.stop_mode == "requirement":
-                for t in np.flatnonzero(judged & met[lanes]):
-                    stopping[t] = StopReason.REQUIREMENT
-            for t in np.flatnonzero(judged & (search[lanes] >= budget_s)):
-                stopping[t] = stopping[t] or StopReason.BUDGET
-            if self.stop.rule == "evidence":
-                for t in np.flatnonzero(judged & is_covered):
-                    if stopping[t] is None and self._explained(batch, t, lanes[t]):
-                        stopping[t] = StopReason.EVIDENCE
-            if stall:
-                for t in np.flatnonzero(judged & (generation - last_progress[lanes] >= stall)):
-                    stopping[t] = stopping[t] or StopReason.STALL
+                slot = lanes[t]
+                self.evidence.territories(slot, batch.lanes[t]._centres)
+                self.met[slot] = self.requirements[slot](batch.lanes[t])
+                tally.last_progress[slot] = batch.generations[t]
+            covered = self.evidence.covered(lanes, batch.visited)
+            for t in np.flatnonzero(covered):
+                if tally.covered[lanes[t]] is None:
+                    tally.covered[lanes[t]] = float(tally.search[lanes[t]])
+            if self.stop_mode == "mission":  # FirstMet
+                for t in np.flatnonzero(self.met[lanes] & (batch.generations > 0)):
+                    if tally.found[lanes[t]] is None:
+                        tally.found[lanes[t]] = (
+                            float(tally.search[lanes[t]]),
+                            float(tally.vehicle[lanes[t]]),
+                        )
+            stopping = self._stopping(covered)
             keep = np.array([s is None for s in stopping])
             if not keep.all():
-                finish(keep, [s for s in stopping if s is not None])
-        return [
-            self._score(k, reasons[k], search, deploy, distance, vehicle, covered, found)
-            for k in range(count)
-        ]
+                self._finish(keep, [s for s in stopping if s is not None])
+        return [self._score(k) for k in range(len(self.trials))]
 
-    def _explained(self, batch: BatchedCSA, t: int, slot: int) -> bool:
-        """The evidence rule's second half for a covered lane: every gas reading explained."""
-        lane = batch.lanes[t]
-        half = lane.config.territory_side / 2
-        return self.evidence[slot].assess(lane._centres, half, batch.visited[t]).done
+    def _fly(self) -> _Step | None:
+        """Ask, fly and tell one step of every lane (None: no lane is left, the area exhausted)."""
+        batch, fleet = self.batch, self.fleet
+        if self.asynchronous:
+            asked, goal, exhausted = batch.ask_idle()
+        else:
+            goal, exhausted = batch.ask()
+        if exhausted.any():
+            goal = goal[~exhausted[np.nonzero(asked)[0]]] if self.asynchronous else goal[~exhausted]
+            if self.asynchronous:
+                asked = asked[~exhausted]
+            self._finish(~exhausted, StopReason.AREA_EXHAUSTED)
+            if not len(self.lanes):
+                return None
+        self._deploying = batch.generations < 0
+        if self.asynchronous:
+            fleet.dispatch(asked, goal)
+            told, stop, elapsed, legs = fleet.report()
+            readings = self.field.concentration(stop)
+            batch.tell_some(told, stop, readings)
+            return _Step(told, stop, readings, elapsed, legs, elapsed)
+        origin = goal if self._deploying[0] else batch.positions
+        flown = np.sqrt(((goal - origin) ** 2).sum(axis=2))
+        elapsed = flown.max(axis=1, initial=0.0) / self.speed
+        stop = goal.reshape(-1, 2)
+        readings = self.field.concentration(stop)
+        batch.tell(goal, readings.reshape(goal.shape[:2]))
+        told = np.ones(goal.shape[:2], dtype=bool)
+        return _Step(told, stop, readings, elapsed, flown.sum(axis=1), elapsed + self.station_s)
 
-    def _score(self, k, reason, search, deploy, distance, vehicle, covered, found) -> TrialResult:  # type: ignore[no-untyped-def]
-        engine = self.engines[k]
+    def _stopping(self, covered: NDArray[np.bool_]) -> list[StopReason | None]:
+        """The stop rule that ends each lane now, in the one-trial loop's order (None: it flies on)."""
+        batch, lanes, tally = self.batch, self.lanes, self.tally
+        generation = batch.generations
+        stopping: list[StopReason | None] = [None] * len(lanes)
+        judged = generation != 0  # the loop judges nothing in generation 0
+        if self.stop_mode == "requirement":
+            for t in np.flatnonzero(judged & self.met[lanes]):
+                stopping[t] = StopReason.REQUIREMENT
+        for t in np.flatnonzero(judged & (tally.search[lanes] >= self.stop.flight_time_budget_h * 3600.0)):
+            stopping[t] = stopping[t] or StopReason.BUDGET
+        if self.stop.rule == "evidence":
+            for t in np.flatnonzero(judged & covered):
+                lane = batch.lanes[t]
+                if stopping[t] is None and self.evidence.explained(lanes[t], lane._centres, batch.visited[t]):
+                    stopping[t] = StopReason.EVIDENCE
+        stall = self.stop.stall_generations
+        if stall:
+            for t in np.flatnonzero(judged & (generation - tally.last_progress[lanes] >= stall)):
+                stopping[t] = stopping[t] or StopReason.STALL
+        return stopping
+
+    def _finish(self, keep: NDArray[np.bool_], reason: StopReason | list[StopReason]) -> None:
+        """Retire the lanes not in ``keep``, each stopped by ``reason`` (one, or one each)."""
+        for j, slot in enumerate(self.lanes[~keep]):
+            self.tally.reasons[slot] = reason if isinstance(reason, StopReason) else reason[j]
+        self.batch.retire(keep)
+        self.fleet.keep(keep)
+        self.lanes = self.lanes[keep]
+
+    def _score(self, k: int) -> TrialResult:
+        engine, tally = self.engines[k], self.tally
+        reason = tally.reasons[k]
+        assert reason is not None
         outcome = MissionOutcome(
             reason,
             engine.generation,
-            float(search[k]),
-            float(deploy[k]),
-            float(distance[k]),
+            float(tally.search[k]),
+            float(tally.deploy[k]),
+            float(tally.distance[k]),
             engine.samples,
-            covered[k],
+            tally.covered[k],
             None,
-            float(vehicle[k]),
+            float(tally.vehicle[k]),
         )
         if self.stop_mode == "requirement":
             success = reason is StopReason.REQUIREMENT
             when = (outcome.search_time_s, outcome.vehicle_time_s) if success else (None, None)
         else:
             success = self.requirements[k](engine)
-            when = found[k] or (None, None)
+            when = tally.found[k] or (None, None)
         return score(self.mission, engine, self.plumes[k], outcome, self.trials[k], success, *when)
