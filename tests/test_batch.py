@@ -182,3 +182,24 @@ def test_a_batch_refuses_lanes_it_cannot_fly_together(paper4):
     readings[0, 3] = np.nan
     with pytest.raises(ValueError, match="finite"):
         batch.tell(goal, readings)
+
+
+@pytest.mark.parametrize(
+    "change",
+    [
+        {"local_best": False},
+        {"coverage": False},
+        {"coverage_detour": False},
+        {"peak_sides": 0},
+        {"peak_declaration": False},
+        {"bridge_reach": None, "flight_cap": None},
+    ],
+)
+@pytest.mark.parametrize("dispatch", ["synchronous", "asynchronous"])
+def test_each_extension_switched_off_flies_the_same_in_a_batch(small, change, dispatch):
+    cfg = small.algorithm
+    algorithm = dataclasses.replace(cfg, extensions=dataclasses.replace(cfg.extensions, **change))
+    stop = dataclasses.replace(small.stop, max_generations=60)  # without coverage some never finish
+    mission = with_dispatch(dataclasses.replace(small, algorithm=algorithm, stop=stop), dispatch)
+    assert batchable_mission(mission)
+    assert run_batch(mission, 11, [0, 1, 2], "mission") == alone(mission, 11, range(3), "mission")
