@@ -94,6 +94,23 @@ def test_every_flipped_byte_is_reported_never_read_as_complete(full, tmp_path, c
     assert damaged >= len(offsets) // 2  # most flips are damage (CRC); some look like a cut (a length)
 
 
+def test_a_damaged_data_end_record_is_reported(full, tmp_path, capsys):
+    # an unknown opcode is skipped by MCAP readers and a shorter length read past: the data section's
+    # CRC would then go unchecked, so the record itself must be as written (seen once in CI, where a
+    # random flip of the test above landed on it)
+    data = full.read_bytes()
+    full_log = read_log(full)
+    summary_start = struct.unpack_from("<Q", data, len(data) - FOOTER + 9)[0]
+    data_end = summary_start - (1 + 8 + 4)
+    assert data[data_end] == 0x0F
+    for offset, bit in ((data_end, 4), (data_end, 7), (data_end + 1, 2)):
+        flipped = bytearray(data)
+        flipped[offset] ^= 1 << bit
+        log = tmp_path / f"data-end-{offset}-{bit}.mcap"
+        log.write_bytes(bytes(flipped))
+        assert _assert_reported(log, full_log, capsys).damaged
+
+
 def _middle_generation_chunk(path: Path) -> int:
     """The offset of the chunk (from the log's own chunk index) holding the middle generation record."""
     from mcap.reader import make_reader

@@ -115,11 +115,19 @@ class LogStream:
                 if after is not None:
                     self.skipped.append((good, after))
                 return after
-            good = f.tell()
+            at, good = good, f.tell()
             if isinstance(record, DataEnd):
                 self.data_end = True
+                f.seek(at)
+                if struct.unpack("<BQ", f.read(9)) != (0x0F, 4):  # a length the library read past
+                    self.damaged = True
+                    self.problem = "the data section's end record is damaged (every record was read)"
+                f.seek(good)
             elif isinstance(record, Footer):
-                self.indexed = record.summary_start != 0
+                if not self.data_end:  # an unknown opcode is skipped: a damaged Data End looks like one
+                    self.damaged = True
+                    self.problem = "the data section has no end record (every record was read)"
+                self.indexed = record.summary_start != 0 and not self.damaged
                 if self.indexed and not _summary_crc_ok(f, record, good):
                     self.damaged, self.indexed = True, False
                     self.problem = (
