@@ -195,8 +195,13 @@ class _Batch:
         self.evidence = _EvidenceStack(evidence, cfg.territory_side / 2)
         self.batch = BatchedCSA(self.engines)
         count = len(trials)
-        self.fleet = _EventFleet(count, len(self.engines[0].robot_ids), fleet.speed, fleet.station_s)
         self.asynchronous = fleet.asynchronous
+        self.fleet = (
+            _EventFleet(count, len(self.engines[0].robot_ids), fleet.speed, fleet.station_s)
+            if self.asynchronous
+            else None
+        )
+        """The asynchronous event fleet of every lane (synchronous flights need no state)."""
         self.lanes = np.arange(count)
         """The trial slot of each lane still in the batch."""
         self._deploying = np.ones(count, dtype=bool)
@@ -260,7 +265,7 @@ class _Batch:
             if not len(self.lanes):
                 return None
         self._deploying = batch.generations < 0
-        if self.asynchronous:
+        if fleet is not None:
             fleet.dispatch(asked, goal)
             told, stop, elapsed, legs = fleet.report()
             readings = self.field.concentration(stop)
@@ -302,7 +307,8 @@ class _Batch:
         for j, slot in enumerate(self.lanes[~keep]):
             self.tally.reasons[slot] = reason if isinstance(reason, StopReason) else reason[j]
         self.batch.retire(keep)
-        self.fleet.keep(keep)
+        if self.fleet is not None:
+            self.fleet.keep(keep)
         self.lanes = self.lanes[keep]
 
     def _score(self, k: int) -> TrialResult:
