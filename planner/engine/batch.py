@@ -351,12 +351,7 @@ class BatchedCSA:
         if len(advanced):
             period = self.config.declaration_period
             due = advanced[(self.generations[advanced] > 0) & (self.generations[advanced] % period == 0)]
-            for t in due[self._may_declare()[due]]:
-                lane = self.lanes[t]
-                centres = lane._centres
-                lane._declare()
-                if lane._centres is not centres:
-                    declared.append(int(t))
+            declared = self._declare(due[self._may_declare()[due]])
         if declared:
             self._refresh_centres(declared)
         cells = self._cell_index(positions)
@@ -393,6 +388,99 @@ class BatchedCSA:
         gate = ext.declare_gate * self.config.gas_threshold
         old = self.nest_generation <= self.generations[:, None] - ext.peak_age
         return ((self._eligible_fitness() >= gate) & old).any(axis=1)
+
+    def _declare(self, due: NDArray[np.intp]) -> list[int]:
+        """The declaration step of the ``due`` lanes (``ImprovedCSA._declare`` with
+        ``ExtendedCSA._best_of_group``'s peak test): the groups and their peaks found in every lane
+        at once, the territories claimed lane by lane; the lanes whose territories changed."""
+        if not len(due):
+            return []
+        if self.config.extensions.peak_declaration:
+            lane_of, members = self._groups(due)
+            peaks = self._peaks(lane_of, members)
+            some = np.array([peak is not None for peak in peaks], dtype=bool)
+            steps = {t: [peaks[g] for g in np.flatnonzero(lane_of == t)] for t in np.unique(lane_of[some])}
+        else:
+            steps = {t: None for t in due}
+        changed = []
+        for t, claim in steps.items():
+            lane = self.lanes[t]
+            centres = lane._centres
+            if claim is None:
+                lane._declare()
+            else:
+                lane._claim(claim)
+            if lane._centres is not centres:
+                changed.append(int(t))
+        return changed
+
+    def _groups(self, due: NDArray[np.intp]) -> tuple[NDArray[np.intp], NDArray[np.bool_]]:
+        """``find_groups`` over the robots of each ``due`` lane that have a reading and stand
+        outside its territories (and their margin): the lane of each group and its members (G, N),
+        lane by lane, each lane's groups in the order a lone engine forms them (its candidates by
+        decreasing reading, each taking the free robots of its square)."""
+        robots = self.robots
+        positions, readings = self.positions[due], self.readings[due]
+        outside = ~self._in_squares(positions.reshape(-1, 2), np.repeat(due, robots), self._reach)
+        free = np.isfinite(readings) & outside.reshape(len(due), robots)
+        x, y = positions[..., 0], positions[..., 1]
+        near = np.abs(x[:, :, None] - x[:, None, :]) <= self._half
+        near &= np.abs(y[:, :, None] - y[:, None, :]) <= self._half
+        near &= free[:, None, :]
+        near &= free[:, :, None]
+        size = self.lanes[0]._group_size
+        remaining = near.sum(axis=2) >= size
+        rank = np.empty((len(due), robots), dtype=np.intp)
+        order = np.argsort(np.where(remaining, -readings, np.inf), axis=1, kind="stable")
+        np.put_along_axis(rank, order, self._robot[None, :], axis=1)
+        found_lane, found = [], []
+        while True:
+            live = np.flatnonzero(remaining.any(axis=1))
+            if not len(live):
+                break
+            centre = np.where(remaining[live], rank[live], robots).argmin(axis=1)
+            remaining[live, centre] = False
+            row = near[live, centre] & free[live]
+            form = row.sum(axis=1) >= size
+            formed, row = live[form], row[form]
+            free[formed] &= ~row
+            remaining[formed] &= free[formed]
+            found_lane.append(formed)
+            found.append(row)
+        if not found:
+            return np.empty(0, dtype=np.intp), np.empty((0, robots), dtype=bool)
+        rows = np.concatenate(found_lane)
+        order = np.argsort(rows, kind="stable")  # lane by lane, each lane's groups as they formed
+        return due[rows[order]], np.concatenate(found)[order]
+
+    def _peaks(
+        self, lane_of: NDArray[np.intp], members: NDArray[np.bool_]
+    ) -> list[tuple[FloatArray, float] | None]:
+        """``ExtendedCSA._best_of_group`` of each group (its lane, its members): the best T0 nest
+        within b/2 of the member on the highest reading, if it passes the gate, is old enough and
+        has a lower reading (or no place to take one) on every side; else None."""
+        ext, half = self.config.extensions, self._half
+        gate = ext.declare_gate * self.config.gas_threshold
+        groups = np.arange(len(lane_of))
+        best = np.where(members, self.readings[lane_of], -np.inf).argmax(axis=1)
+        centre = self.positions[lane_of, best]
+        nests = np.nan_to_num(self.nest_positions[lane_of])
+        near = np.abs(nests - centre[:, None, :]).max(axis=2) <= half
+        fitness = np.where(near, self._eligible_fitness()[lane_of], -np.inf)
+        k = fitness.argmax(axis=1)
+        value = fitness[groups, k]
+        ready = (value >= gate) & (
+            self.nest_generation[lane_of, k] <= self.generations[lane_of] - ext.peak_age
+        )
+        peaks: list[tuple[FloatArray, float] | None] = [None] * len(lane_of)
+        full = (1 << ext.peak_sides) - 1
+        for g in np.flatnonzero(ready):
+            lane, nest = self.lanes[lane_of[g]], int(k[g])
+            unsampled = ext.peak_sides and self.nest_sides[lane_of[g], nest] != full
+            if unsampled and lane._open_sides(nest) < ext.peak_sides:
+                continue
+            peaks[g] = (lane.nest_positions[nest], float(value[g]))
+        return peaks
 
     def _mark_sides(self, points: FloatArray, values: FloatArray, blocks: NDArray[np.intp]) -> None:
         """``ExtendedCSA._mark_sides`` in every lane: for each nest whose mask is not yet full, the

@@ -109,9 +109,14 @@ class ImprovedCSA(ClassicalCSA):
             reach = self._half + cfg.territory_margin
             idx = idx[~in_squares(self.positions[idx], self._centres, reach)]
         groups = find_groups(self.positions[idx], self.readings[idx], self._group_size, cfg.territory_side)
+        self._claim([self._group_peak(idx[members]) for members in groups])
+
+    def _claim(self, peaks: list[tuple[FloatArray, float] | None]) -> None:
+        """Declare a territory at each group's peak, in the groups' order (the territory squares,
+        and so every peak, are those from before the step: they change once, at its end)."""
+        cfg = self.config
         changed = False
-        for members in groups:
-            peak = self._group_peak(idx[members])
+        for peak in peaks:
             if peak is None:
                 continue
             point, reading = peak
