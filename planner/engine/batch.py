@@ -12,8 +12,9 @@ the cost, not the numbers (tests/test_batch.py; ``benchmarks/golden_trials.py --
 
 Synchronous dispatch (``ask``/``tell``: every robot of every lane) and asynchronous dispatch
 (``ask_idle``/``tell_some``: the robots of each lane that are not flying / that a report names),
-every robot active (the in-process ideal world): ``batchable`` says whether an engine can be a
-lane. Pure: no clock, no socket, no plume.
+every robot active (the in-process ideal world, where a reading is a function of the position:
+``_mark_sides`` relies on it): ``batchable`` says whether an engine can be a lane. Pure: no clock,
+no socket, no plume.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from planner.engine.extended import ExtendedCSA, cap_flights
-from planner.engine.geometry import FloatArray
+from planner.engine.geometry import FloatArray, sqrt_bound
 from planner.engine.levy import mantegna_sigma
 from planner.engine.territory import AreaExhausted
 
@@ -89,6 +90,8 @@ class BatchedCSA:
         self._half = self.config.territory_side / 2
         self._reach = self._half + self.config.territory_margin
         self._sigma = mantegna_sigma(self.config.beta)
+        self._radius_squared = sqrt_bound(first.radius)
+        """``d2 <= this`` is the lone engine's ``distance <= radius``, bit for bit."""
         self._robot = np.arange(self.robots)
         self.declared_now: list[int] = []
         """The lanes whose territories changed in the last tell."""
@@ -282,28 +285,33 @@ class BatchedCSA:
     def _attractors(
         self, origins: FloatArray, lane_of: NDArray[np.intp], fitness: FloatArray
     ) -> NDArray[np.intp]:
-        """``ExtendedCSA._attractors`` of robots at ``origins`` in lanes ``lane_of`` (-1: no gas nest)."""
+        """``ExtendedCSA._attractors`` of robots at ``origins`` in lanes ``lane_of`` (-1: no gas nest):
+        the best gas nest within ``radius``, measured only to each lane's gas nests."""
         gas = fitness >= self.config.gas_threshold
         if not self.config.extensions.local_best:
             best = np.where(gas, fitness, -np.inf).argmax(axis=1)
             return np.where(gas.any(axis=1), best, -1)[lane_of]
-        lanes, robots = len(self.lanes), self.robots
-        if len(origins) == lanes * robots:  # every robot of every lane: broadcast, no copies
-            p, q = origins.reshape(lanes, robots, 1, 2), self.nest_positions[:, None, :, :]
-            gas, fitness = gas[:, None, :], fitness[:, None, :]
+        most = int(gas.sum(axis=1).max(initial=0))
+        if most == 0:
+            return np.full(len(origins), -1, dtype=np.intp)
+        nest = np.argsort(~gas, axis=1, kind="stable")[:, :most]  # each lane's gas nests first, in order
+        value = np.take_along_axis(np.where(gas, fitness, -np.inf), nest, axis=1)
+        lanes = np.arange(len(self.lanes))[:, None]
+        q = self.nest_positions[lanes, nest]  # (T, most, 2)
+        if len(origins) == len(self.lanes) * self.robots:  # every robot of every lane: broadcast
+            p, q, value = origins.reshape(len(self.lanes), self.robots, 1, 2), q[:, None], value[:, None]
+            nest_of = np.repeat(nest, self.robots, axis=0)
         else:
-            p, q = origins[:, None, :], self.nest_positions[lane_of]
-            gas, fitness = gas[lane_of], fitness[lane_of]
+            p, q, value, nest_of = origins[:, None, :], q[lane_of], value[lane_of], nest[lane_of]
         dx = p[..., 0] - q[..., 0]
         dy = p[..., 1] - q[..., 1]
         dx *= dx
         dy *= dy
         dx += dy
-        d = np.sqrt(dx, out=dx)
-        score = np.where((d <= self.lanes[0].radius) & gas, fitness, -np.inf).reshape(len(origins), robots)
+        score = np.where(dx <= self._radius_squared, value, -np.inf).reshape(len(origins), most)
         pick = score.argmax(axis=1)
-        best = score[np.arange(len(pick)), pick]
-        return np.where(np.isfinite(best), pick, -1)
+        rows = np.arange(len(pick))
+        return np.where(np.isfinite(score[rows, pick]), nest_of[rows, pick], -1)
 
     # -- tell --------------------------------------------------------------------------------------
 
@@ -484,11 +492,18 @@ class BatchedCSA:
 
     def _mark_sides(self, points: FloatArray, values: FloatArray, blocks: NDArray[np.intp]) -> None:
         """``ExtendedCSA._mark_sides`` in every lane: for each nest whose mask is not yet full, the
-        sectors around it in which one of its lane's told ``points`` read less (``sides_sampled``)."""
+        sectors around it in which one of its lane's told ``points`` read less (``sides_sampled``).
+
+        Only nests at or above the declaration gate are marked: only such a nest's sides are ever
+        read (``_best_of_group`` gates first), and in the world a batch flies (a reading is a
+        function of the position) a nest's fitness changes only when it moves, which clears its
+        sides. Below the gate a lane's ``nest_sides`` can so hold fewer bits than a lone engine's;
+        nothing it asks or declares differs."""
         sides = self.config.extensions.peak_sides
         if not sides:
             return
-        lane_of, nest = np.nonzero(self.nest_sides != (1 << sides) - 1)
+        gate = self.config.extensions.declare_gate * self.config.gas_threshold
+        lane_of, nest = np.nonzero((self.nest_sides != (1 << sides) - 1) & (self.nest_fitness >= gate))
         told = np.diff(blocks)[lane_of]
         if len(nest) == 0 or not told.any():
             return

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cached_property, lru_cache
 from typing import ClassVar
 
 import numpy as np
@@ -76,11 +76,19 @@ class Rect:
         return rng.uniform(self.lower, self.upper, size=(count, 2))
 
     def grid(self, spacing: float) -> FloatArray:
-        """Points of a regular grid covering the rectangle, edges included."""
-        nx = max(2, int(np.ceil(self.width / spacing)) + 1)
-        ny = max(2, int(np.ceil(self.height / spacing)) + 1)
-        gx, gy = np.meshgrid(np.linspace(self.x_min, self.x_max, nx), np.linspace(self.y_min, self.y_max, ny))
-        return np.column_stack([gx.ravel(), gy.ravel()])
+        """Points of a regular grid covering the rectangle, edges included (made once per
+        rectangle and spacing, read-only: the free points are drawn from it at every declaration)."""
+        return _grid(self, spacing)
+
+
+@lru_cache(maxsize=64)
+def _grid(rect: Rect, spacing: float) -> FloatArray:
+    nx = max(2, int(np.ceil(rect.width / spacing)) + 1)
+    ny = max(2, int(np.ceil(rect.height / spacing)) + 1)
+    gx, gy = np.meshgrid(np.linspace(rect.x_min, rect.x_max, nx), np.linspace(rect.y_min, rect.y_max, ny))
+    points = np.column_stack([gx.ravel(), gy.ravel()])
+    points.flags.writeable = False
+    return points
 
 
 def finite_or_zero(values: FloatArray) -> FloatArray:
@@ -98,6 +106,19 @@ def distances(points: FloatArray, others: FloatArray) -> FloatArray:
     dy *= dy
     dx += dy
     return np.sqrt(dx, out=dx)
+
+
+def sqrt_bound(radius: float) -> float:
+    """The largest x with ``np.sqrt(x) <= radius``: ``d2 <= sqrt_bound(r)`` is exactly
+    ``np.sqrt(d2) <= r`` (sqrt is correctly rounded, so monotone), without the square root."""
+    if not np.isfinite(radius):
+        return float(radius)
+    x = np.float64(radius) * np.float64(radius)
+    while np.sqrt(np.nextafter(x, np.inf)) <= radius:
+        x = np.nextafter(x, np.inf)
+    while np.sqrt(x) > radius:
+        x = np.nextafter(x, -np.inf)
+    return float(x)
 
 
 def chebyshev_distance(points: FloatArray, centres: FloatArray) -> FloatArray:
