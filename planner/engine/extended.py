@@ -59,7 +59,9 @@ def grid_graph(shape: tuple[int, int], cell: float) -> csr_matrix:
 
 
 def free_subgraph(graph: csr_matrix, free: NDArray[np.bool_]) -> csr_matrix:
-    """The edges of ``graph`` between ``free`` nodes, built straight from its CSR arrays.
+    """``graph`` with every edge that touches a node not ``free`` weighted inf: no shortest path
+    takes such an edge, so the path lengths are those over the free nodes alone, and the graph
+    shares its structure with ``graph`` (no sparse matrix is cut out per territory geometry).
 
     Shortest path lengths over it are the same numbers whatever order the edges are stored in:
     with positive lengths each node's is the least of its neighbours' plus the edge, a fixed point
@@ -68,12 +70,9 @@ def free_subgraph(graph: csr_matrix, free: NDArray[np.bool_]) -> csr_matrix:
     from scipy.sparse import csr_matrix
 
     ok = np.asarray(free, dtype=bool).reshape(-1)
-    n = graph.shape[0]
-    heads = np.repeat(np.arange(n), np.diff(graph.indptr))
-    keep = ok[heads] & ok[graph.indices]
-    indptr = np.zeros(n + 1, dtype=graph.indptr.dtype)
-    np.cumsum(np.bincount(heads[keep], minlength=n), out=indptr[1:])
-    return csr_matrix((graph.data[keep], graph.indices[keep], indptr), shape=(n, n))
+    heads = np.repeat(np.arange(graph.shape[0]), np.diff(graph.indptr))
+    lengths = np.where(ok[heads] & ok[graph.indices], graph.data, np.inf)
+    return csr_matrix((lengths, graph.indices, graph.indptr), shape=graph.shape, copy=False)
 
 
 def coverage_cell(config: SearchConfig) -> float:
@@ -391,7 +390,8 @@ class ExtendedCSA(ImprovedCSA):
         cells = self._cell_index(origins)
         hops = np.empty(len(cells), dtype=np.intp)
         for k, cell in enumerate(cells):
-            options = np.r_[cell, graph.indices[graph.indptr[cell] : graph.indptr[cell + 1]]]
+            edges = slice(graph.indptr[cell], graph.indptr[cell + 1])
+            options = np.r_[cell, graph.indices[edges][np.isfinite(graph.data[edges])]]
             hops[k] = options[np.argmin(along[k, options])]
         return self._cell_centres[hops]
 
