@@ -95,6 +95,7 @@ class BatchedCSA:
         self._robot = np.arange(self.robots)
         self.declared_now: list[int] = []
         """The lanes whose territories changed in the last tell."""
+        self._t0: FloatArray | None = None
         self._refresh_centres()
 
     @property
@@ -122,6 +123,7 @@ class BatchedCSA:
         self._adopt({name: np.ascontiguousarray(getattr(self, name)[keep]) for name in LANE_ARRAYS})
         self._centres = self._centres[keep]
         self._free = self._free[keep]
+        self._t0 = None if self._t0 is None else self._t0[keep]
         self.generations = self.generations[keep]
         return gone
 
@@ -154,12 +156,18 @@ class BatchedCSA:
         return (near_x & near_y).any(axis=-1).reshape(-1)
 
     def _eligible_fitness(self) -> FloatArray:
-        """(T, N): each lane's nest fitness in T0 (8), -inf elsewhere (``ImprovedCSA._eligible_nests``)."""
-        lanes, robots = len(self.lanes), self.robots
-        lane_of = np.repeat(np.arange(lanes), robots)
-        nests = np.nan_to_num(self.nest_positions).reshape(-1, 2)
-        inside = self._in_squares(nests, lane_of, self._reach).reshape(lanes, robots)
-        return np.where(np.isfinite(self.nest_fitness) & ~inside, self.nest_fitness, -np.inf)
+        """(T, N): each lane's nest fitness in T0 (8), -inf elsewhere (``ImprovedCSA._eligible_nests``);
+        kept from a tell's nest updates until the next tell (do not write to it)."""
+        if self._t0 is None:
+            self._t0 = self._t0_of(np.arange(len(self.lanes)))
+        return self._t0
+
+    def _t0_of(self, lanes: NDArray[np.intp]) -> FloatArray:
+        """``_eligible_fitness`` of the given lanes, computed."""
+        nests = np.nan_to_num(self.nest_positions[lanes]).reshape(-1, 2)
+        inside = self._in_squares(nests, np.repeat(lanes, self.robots), self._reach).reshape(len(lanes), -1)
+        fitness = self.nest_fitness[lanes]
+        return np.where(np.isfinite(fitness) & ~inside, fitness, -np.inf)
 
     def _cell_index(self, points: FloatArray) -> NDArray[np.intp]:
         """Flat coverage cells of (..., 2) points, as ``ExtendedCSA._cell_index``."""
@@ -325,6 +333,7 @@ class BatchedCSA:
         each lane's generation advances as a lone engine's ``tell`` advances it. Finite only."""
         if not (np.isfinite(positions).all() and np.isfinite(readings).all()):
             raise ValueError("a batch is told finite positions and readings only")
+        self._t0 = None
         lanes = len(self.lanes)
         lane_of, robot = np.nonzero(sel)
         blocks = self._blocks(lane_of, lanes)
@@ -362,6 +371,8 @@ class BatchedCSA:
             declared = self._declare(due[self._may_declare()[due]])
         if declared:
             self._refresh_centres(declared)
+            if self._t0 is not None:
+                self._t0[declared] = self._t0_of(np.array(declared))
         cells = self._cell_index(positions)
         self.visited.reshape(lanes, -1)[lane_of, cells] = True
         self.declared_now = declared

@@ -147,6 +147,7 @@ class ExtendedCSA(ImprovedCSA):
                 np.minimum(self.area.y_min + (iy.ravel() + 0.5) * self._cell, self.area.y_max),
             ]
         )
+        self._cells_near = bool(np.abs(self._cell_centres).max() <= 1e11)
         self.nest_generation = np.zeros(len(self.robot_ids), dtype=np.int64)
         """The generation in which each nest was last rebuilt or improved."""
         self.nest_sides = np.zeros(len(self.robot_ids), dtype=np.int64)
@@ -480,7 +481,8 @@ class ExtendedCSA(ImprovedCSA):
         from scipy.optimize import linear_sum_assignment
 
         cost = distances(origins, open_cells)
-        if not (cost <= 1e12).all():  # absurd reported positions stay feasible
+        near = self._cells_near and np.abs(origins).max() <= 1e11  # then every cost is under 3e11
+        if not near and not (cost <= 1e12).all():  # absurd reported positions stay feasible
             cost = np.minimum(np.nan_to_num(cost, nan=np.inf), 1e12)
         rows, cols = linear_sum_assignment(cost)
         if len(rows) == len(origins):  # fewer robots than open cells: each has its own
