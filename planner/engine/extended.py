@@ -364,10 +364,16 @@ class ExtendedCSA(ImprovedCSA):
         along = self._free_path_lengths(self._cell_index(g))  # (k, cells) from each goal's cell
         rows = np.arange(len(o))
         reach = self.config.extensions.flight_cap or np.inf
-        near = distances(o, free) <= reach + 1e-9
-        to_goal = np.where(near, along[:, self._free_point_cells()], np.inf)
-        pick = to_goal.argmin(axis=1)
-        best = to_goal[rows, pick]
+        # only the free points in the box round the origins can be within reach (in index order,
+        # so the first nearest along the free cells is the one the whole list gives)
+        box = reach + 1e-6
+        ok = ((free >= o.min(axis=0) - box) & (free <= o.max(axis=0) + box)).all(axis=1)
+        some = np.flatnonzero(ok) if ok.any() else np.zeros(1, dtype=np.intp)
+        near = distances(o, free[some]) <= reach + 1e-9
+        to_goal = np.where(near, along[:, self._free_point_cells()[some]], np.inf)
+        nearest = to_goal.argmin(axis=1)
+        best = to_goal[rows, nearest]
+        pick = some[nearest]
         here = along[rows, self._cell_index(o)]
         progress = np.isfinite(best) & (best < here - 1e-9)
         # a free path leads on from the robot's cell but no free point within one flight gets
