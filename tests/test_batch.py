@@ -160,7 +160,8 @@ def test_a_batch_asks_what_lone_engines_ask_generation_by_generation(paper4):
         batch.tell(goal, readings)
         for t, engine in enumerate(lone):
             engine.tell(asked[t].robot_ids, asked[t].positions, readings[t])
-            gated = engine.nest_fitness >= engine.config.extensions.declare_gate * engine.config.gas_threshold
+            gate = engine.config.extensions.declare_gate * engine.config.gas_threshold
+            gated = engine._eligible_fitness()[0] >= gate  # the nests whose sides can be read
             assert np.array_equal(engine.nest_sides[gated], lanes[t].nest_sides[gated])
             assert engine.declared_sources.tolist() == lanes[t].declared_sources.tolist()
     assert any(len(lane.territories) for lane in lanes)  # the declaration step was exercised

@@ -505,16 +505,17 @@ class BatchedCSA:
         """``ExtendedCSA._mark_sides`` in every lane: for each nest whose mask is not yet full, the
         sectors around it in which one of its lane's told ``points`` read less (``sides_sampled``).
 
-        Only nests at or above the declaration gate are marked: only such a nest's sides are ever
-        read (``_best_of_group`` gates first), and in the world a batch flies (a reading is a
-        function of the position) a nest's fitness changes only when it moves, which clears its
-        sides. Below the gate a lane's ``nest_sides`` can so hold fewer bits than a lone engine's;
-        nothing it asks or declares differs."""
+        Only nests in T0 at or above the declaration gate are marked: only such a nest's sides are
+        ever read (``_best_of_group`` gates first); a nest in a territory stays there (territories
+        only grow) and, in the world a batch flies (a reading is a function of the position), a
+        nest's fitness changes only when it moves, which clears its sides. For the other nests a
+        lane's ``nest_sides`` can so hold fewer bits than a lone engine's; nothing it asks or
+        declares differs."""
         sides = self.config.extensions.peak_sides
         if not sides:
             return
         gate = self.config.extensions.declare_gate * self.config.gas_threshold
-        lane_of, nest = np.nonzero((self.nest_sides != (1 << sides) - 1) & (self.nest_fitness >= gate))
+        lane_of, nest = np.nonzero((self.nest_sides != (1 << sides) - 1) & (self._eligible_fitness() >= gate))
         told = np.diff(blocks)[lane_of]
         if len(nest) == 0 or not told.any():
             return
