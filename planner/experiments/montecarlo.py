@@ -202,23 +202,18 @@ def _run_chunk(args: tuple[Mission, int, list[int], StopMode, bool]) -> list[Tri
 BATCH_CHUNK = 64
 """Most trials a chunk of a batchable mission holds: a batch's cost per trial falls with its size
 (benchmarks/simulate_speed.py), while the progress bar advances a chunk at a time."""
-MIN_BATCH = 16
-"""Fewest trials ``chunk_size`` splits a worker's share of a batchable mission into two for: below
-it a batch of asynchronous trials costs markedly more a trial (0.157 s at 5, 0.103 s at 10)."""
 
 
 def chunk_size(mission: Mission, trials: int, slots: int, batch: bool = True) -> int:
-    """Trials per task: for a batchable mission two batches per worker slot, but none under
-    ``MIN_BATCH`` trials (then one per slot) nor over ``BATCH_CHUNK`` (a batch of 25 costs about
-    what one of 50 does, while two halve the progress bar's steps and the last worker's idle end);
-    else four chunks per slot, so a slow trial holds up little."""
+    """Trials per task: for a batchable mission the trials split evenly into as few batches per
+    worker slot as keep each within ``BATCH_CHUNK`` (100 trials on 2 processes: one batch of 50
+    each, a median 0.545 s against 0.573 s as two of 25, 9 repeats); else four chunks per slot,
+    so a slow trial holds up little."""
     from planner.experiments.batch import batchable_mission
 
     if batch and batchable_mission(mission):
-        size = math.ceil(trials / (slots * 2))
-        if size < MIN_BATCH:
-            size = math.ceil(trials / slots)
-        return max(1, min(BATCH_CHUNK, size))
+        per_slot = math.ceil(trials / (slots * BATCH_CHUNK))
+        return max(1, math.ceil(trials / (slots * per_slot)))
     return max(1, math.ceil(trials / (slots * 4)))
 
 
