@@ -52,7 +52,11 @@ print(time.perf_counter() - start)
 def extract(rev: str, into: Path) -> Path:
     """The planner and missions of git revision ``rev``, extracted under ``into``."""
     command = ["git", "archive", "--format=tar", rev, "planner", "missions"]
-    archive = subprocess.run(command, cwd=ROOT, capture_output=True, check=True).stdout
+    run = subprocess.run(command, cwd=ROOT, capture_output=True, check=False)
+    if run.returncode != 0:
+        why = run.stderr.decode().strip()
+        raise SystemExit(f"--baseline {rev}: not in this git checkout ({why}); --baseline '' skips it")
+    archive = run.stdout
     (into / "tree.tar").write_bytes(archive)
     with tarfile.open(into / "tree.tar") as tar:
         tar.extractall(into, filter="data")
