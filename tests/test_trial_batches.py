@@ -16,7 +16,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from planner.engine.extended import free_cell_graph
-from planner.engine.geometry import distances
+from planner.engine.geometry import distances, sqrt_bound
 from planner.evidence import EIGHT_NEIGHBOURS, unexplained_cells
 from planner.experiments.montecarlo import run_cells, run_trial, with_algorithm
 from planner.mission import load_mission
@@ -118,3 +118,14 @@ def test_distances_are_numpys_norm_bit_for_bit():
     a, b = rng.normal(0, 30, (17, 2)), rng.normal(0, 30, (40, 2))
     want = np.linalg.norm(a[:, None, :] - b[None, :, :], axis=-1)
     np.testing.assert_array_equal(distances(a, b), want)
+
+
+@pytest.mark.parametrize("radius", [0.0, 1e-300, 0.7, 2.0, 9.15931, 1e150, np.inf])
+def test_a_squared_distance_under_sqrt_bound_is_a_distance_under_the_radius(radius):
+    bound = sqrt_bound(radius)
+    around = np.array([bound, np.nextafter(bound, np.inf), np.nextafter(bound, -np.inf)])
+    rng = np.random.default_rng(11)
+    values = np.abs(np.r_[around, radius * radius * rng.uniform(0.999, 1.001, 2000)])
+    np.testing.assert_array_equal(values <= bound, np.sqrt(values) <= radius)
+    if np.isfinite(radius):
+        assert np.sqrt(bound) <= radius < np.sqrt(np.nextafter(bound, np.inf))
