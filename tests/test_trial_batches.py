@@ -120,12 +120,12 @@ def test_distances_are_numpys_norm_bit_for_bit():
     np.testing.assert_array_equal(distances(a, b), want)
 
 
-@pytest.mark.parametrize("radius", [0.0, 1e-300, 0.7, 2.0, 9.15931, 1e150, np.inf])
+@pytest.mark.parametrize("radius", [-1.0, 0.0, 1e-300, 0.7, 2.0, 9.15931, 1e150, np.inf])
 def test_a_squared_distance_under_sqrt_bound_is_a_distance_under_the_radius(radius):
     bound = sqrt_bound(radius)
     around = np.array([bound, np.nextafter(bound, np.inf), np.nextafter(bound, -np.inf)])
     rng = np.random.default_rng(11)
-    values = np.abs(np.r_[around, radius * radius * rng.uniform(0.999, 1.001, 2000)])
+    values = np.abs(np.r_[0.0, around, radius * radius * rng.uniform(0.999, 1.001, 2000)])
     np.testing.assert_array_equal(values <= bound, np.sqrt(values) <= radius)
-    if np.isfinite(radius):
+    if np.isfinite(radius) and radius >= 0:  # the largest such value
         assert np.sqrt(bound) <= radius < np.sqrt(np.nextafter(bound, np.inf))

@@ -113,6 +113,8 @@ def sqrt_bound(radius: float) -> float:
     ``np.sqrt(d2) <= r`` (sqrt is correctly rounded, so monotone), without the square root."""
     if not np.isfinite(radius):
         return float(radius)
+    if radius < 0:
+        return -np.inf
     x = np.float64(radius) * np.float64(radius)
     while np.sqrt(np.nextafter(x, np.inf)) <= radius:
         x = np.nextafter(x, np.inf)
